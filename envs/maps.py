@@ -163,8 +163,8 @@ def generate_map(
     """A seeded random map of axis-aligned rectangular obstacles, bool ``[height, width]``.
 
     ``"sparse"``: ``num_obstacles`` (default 40) rectangles with sides 8-30 cells placed uniformly
-    (Fig. 7(a)). ``"clustered"``: ``num_obstacles`` (default 6) clusters, each of 12 rectangles with
-    sides 6-24 cells scattered (normal, sd 25 cells) around a centre, one centre per vertical
+    (Fig. 7(a)). ``"clustered"``: ``num_obstacles`` (default 6) clusters, each of 14 rectangles with
+    sides 6-24 cells scattered (normal, sd 18 cells) around a centre, one centre per vertical
     strip of the map (Fig. 7(b)). Sizes
     scale with ``min(height, width) / 400``. With ``border`` the outermost cells are walls. The same
     arguments give the same map (a CPU ``torch.Generator`` seeded with ``seed``).
@@ -188,12 +188,12 @@ def generate_map(
         sx, sy = rand(n, 8 * scale, 30 * scale), rand(n, 8 * scale, 30 * scale)
     else:
         k = 6 if num_obstacles is None else int(num_obstacles)
-        per = 12
+        per = 14
         # one cluster per vertical strip of the map, so clusters do not pile up on each other
         ccx = (torch.arange(k, dtype=torch.float64) + rand(k, 0.25, 0.75)) * (width / max(k, 1))
-        ccy = rand(k, 0.2 * height, 0.8 * height)
-        cx = (ccx.repeat_interleave(per) + 25 * scale * torch.randn(k * per, generator=g, dtype=torch.float64))
-        cy = (ccy.repeat_interleave(per) + 25 * scale * torch.randn(k * per, generator=g, dtype=torch.float64))
+        ccy = rand(k, 0.15 * height, 0.85 * height)
+        cx = (ccx.repeat_interleave(per) + 18 * scale * torch.randn(k * per, generator=g, dtype=torch.float64))
+        cy = (ccy.repeat_interleave(per) + 18 * scale * torch.randn(k * per, generator=g, dtype=torch.float64))
         sx, sy = rand(k * per, 6 * scale, 24 * scale), rand(k * per, 6 * scale, 24 * scale)
     ys = torch.arange(height, dtype=torch.float64)[:, None]
     xs = torch.arange(width, dtype=torch.float64)[None, :]
