@@ -115,27 +115,28 @@ def ray_segment_distance(
     ``origin`` ``[B, R, 2]``, ``direction`` unit vectors ``[B, R, 2]``, ``segments`` ``[S, 2, 2]``
     (two end points each) -> ``[B, R]``, ``max_range`` where no segment is hit (or inf).
     """
-    p = origin[..., None, :]  # [B, R, 1, 2]
-    d = direction[..., None, :]
-    a = segments[:, 0]  # [S, 2]
-    e = segments[:, 1] - a
-    denom = d[..., 0] * e[..., 1] - d[..., 1] * e[..., 0]  # cross(d, e)   [B, R, S]
-    ap = a - p
-    t = (ap[..., 0] * e[..., 1] - ap[..., 1] * e[..., 0]) / denom
-    u = (ap[..., 0] * d[..., 1] - ap[..., 1] * d[..., 0]) / denom
+    px, py = origin[..., 0:1], origin[..., 1:2]  # [B, R, 1]; components kept apart (faster)
+    dx, dy = direction[..., 0:1], direction[..., 1:2]
+    ax, ay = segments[:, 0, 0], segments[:, 0, 1]  # [S]
+    ex, ey = segments[:, 1, 0] - ax, segments[:, 1, 1] - ay
+    denom = dx * ey - dy * ex  # cross(d, e)   [B, R, S]
+    apx, apy = ax - px, ay - py
+    t = (apx * ey - apy * ex) / denom
+    u = (apx * dy - apy * dx) / denom
     hit = (denom.abs() > 1e-12) & (t >= 0) & (u >= 0) & (u <= 1)
-    t = torch.where(hit, t, torch.full_like(t, math.inf)).amin(-1)
+    t = torch.where(hit, t, math.inf).amin(-1)
     return t.clamp_max(max_range)
 
 
 def point_segment_distance(points: torch.Tensor, segments: torch.Tensor) -> torch.Tensor:
     """Euclidean distance from points ``[..., 2]`` to the nearest segment of ``[S, 2, 2]`` -> ``[...]``."""
-    a = segments[:, 0]
-    e = segments[:, 1] - a
-    ap = points[..., None, :] - a  # [..., S, 2]
-    u = ((ap * e).sum(-1) / (e * e).sum(-1).clamp_min(1e-12)).clamp(0, 1)
-    closest = a + u[..., None] * e
-    return (points[..., None, :] - closest).norm(dim=-1).amin(-1)
+    ax, ay = segments[:, 0, 0], segments[:, 0, 1]
+    ex, ey = segments[:, 1, 0] - ax, segments[:, 1, 1] - ay
+    inv = 1.0 / (ex * ex + ey * ey).clamp_min(1e-12)
+    apx, apy = points[..., 0:1] - ax, points[..., 1:2] - ay  # [..., S]
+    u = ((apx * ex + apy * ey) * inv).clamp(0, 1)
+    qx, qy = apx - u * ex, apy - u * ey
+    return (qx * qx + qy * qy).amin(-1).sqrt()
 
 
 # ----------------------------------------------------------------------------- sensor models

@@ -6,8 +6,7 @@ action's probability g *before* the update, ``k`` the per-learner coefficient. I
 ``[B]``, L >= 0. Schedules compose: :class:`GroverCap` and :class:`MaxClamp` wrap another schedule.
 
 The arithmetic runs in float64 and rounds with a tolerance of 1e-9, because the paper's formula
-sits exactly on integers for the paper's own numbers: 0.01 * (100 + 0) is 1.0000000149 in float32,
-whose ceiling is 2.
+sits exactly on integers: 0.07 * 100 is 7.000000000000001 in float64, whose ceiling is 8.
 """
 
 from __future__ import annotations

@@ -1,0 +1,133 @@
+"""Readable reference implementations the vectorised code is checked against.
+
+* :func:`dense_q` / :func:`dense_amplify`: Q(U, chi, phi1, phi2) of eqs. (8)-(10) as an A x A complex
+  matrix, and its L-th power applied to the row.
+* :func:`loop_learner`: one learner of Fig. 1 (or a baseline) as a plain per-step Python loop over
+  Python floats and lists, using the dense operator. It draws its uniforms from the same
+  counter-based streams as the batched learner, so the two must agree step for step.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import torch
+
+from qirl_torch import rng
+
+
+def dense_q(phi_row: np.ndarray, action: int, phi1: float, phi2: float) -> np.ndarray:
+    """Q = -(I - (1 - e^{i phi1}) |Phi><Phi|)(I - (1 - e^{i phi2}) |a><a|), eqs. (8)-(10)."""
+    a_dim = phi_row.shape[0]
+    eye = np.eye(a_dim, dtype=np.complex128)
+    phi = phi_row.astype(np.complex128) / np.linalg.norm(phi_row)
+    p1 = eye - (1 - np.exp(1j * phi1)) * np.outer(phi, phi.conj())
+    good = np.zeros((a_dim, a_dim), dtype=np.complex128)
+    good[action, action] = 1
+    p2 = eye - (1 - np.exp(1j * phi2)) * good
+    return -p1 @ p2
+
+
+def dense_amplify(row, action: int, iterations: int, phi1: float = math.pi, phi2: float = math.pi) -> np.ndarray:
+    """Q^L applied to one amplitude row (U|1> = the row before the update, also for L > 1)."""
+    row = np.asarray(row, dtype=np.complex128)
+    q = dense_q(row, action, phi1, phi2)
+    out = np.linalg.matrix_power(q, iterations) @ (row / np.linalg.norm(row))
+    return out / np.linalg.norm(out)
+
+
+def _u(key, counter) -> float:
+    return float(rng.uniform(key, counter)[0])
+
+
+def _sample(probs, u) -> int:
+    total = sum(probs)
+    acc = 0.0
+    last = max(i for i, p in enumerate(probs) if p > 0)
+    for i, p in enumerate(probs):
+        acc += p
+        if p > 0 and u * total < acc:
+            return i
+    return last
+
+
+def loop_learner(mdp, algorithm: str, hp: dict, num_episodes: int, max_episode_steps: int, schedule=None):
+    """One learner, plain Python. ``algorithm`` in {"qirl", "td_epsilon_greedy", "q_epsilon_greedy",
+    "td_boltzmann", "q_boltzmann"}; ``hp`` a dict of Python scalars (eta, gamma, k, phi1, phi2,
+    epsilon, temperature, start_state, seed). Returns (steps, returns, amplitudes, values, q)."""
+    S, A = mdp.num_states, mdp.num_actions
+    nxt = mdp.next_state.tolist()
+    probs_k = mdp.probs.double().tolist()
+    rew = mdp.reward.double().tolist()
+    mask = mdp.action_mask.tolist()
+    terminal = mdp.terminal.tolist()
+    seed = torch.tensor([hp["seed"]], dtype=torch.int64)
+    keys = {s: rng.stream_key(seed, s) for s in (1, 2, 3, 4)}
+    amps = []
+    for s in range(S):
+        n = sum(mask[s])
+        amps.append(np.array([1 / math.sqrt(n) if mask[s][a] else 0.0 for a in range(A)], dtype=np.complex128))
+    V = [0.0] * S
+    Q = [[0.0] * A for _ in range(S)]
+    steps, returns = [], []
+    counter = 0
+    gamma = hp["gamma"]
+
+    def lookahead(s):
+        out = []
+        for a in range(A):
+            out.append(sum(p * (r + gamma * (0.0 if terminal[s2] else V[s2]))
+                           for p, s2, r in zip(probs_k[s][a], nxt[s][a], rew[s][a])))
+        return out
+
+    def choose(qs, s, u_explore, u_action, selection):
+        valid = [a for a in range(A) if mask[s][a]]
+        if selection == "boltzmann":
+            m = max(qs[a] for a in valid)
+            w = [math.exp((qs[a] - m) / hp["temperature"]) if mask[s][a] else 0.0 for a in range(A)]
+            return _sample(w, u_explore)
+        if u_explore < hp["epsilon"]:
+            return _sample([1.0 if mask[s][a] else 0.0 for a in range(A)], u_action)
+        best = max(qs[a] for a in valid)
+        return _sample([1.0 if mask[s][a] and qs[a] >= best else 0.0 for a in range(A)], u_action)
+
+    for _ in range(num_episodes):
+        s = hp["start_state"]
+        t, ret = 0, 0.0
+        while True:
+            u_act, u_tr = _u(keys[1], counter), _u(keys[2], counter)
+            u_ex, u_exa = _u(keys[3], counter), _u(keys[4], counter)
+            if algorithm == "qirl":
+                a = _sample([abs(x) ** 2 for x in amps[s]], u_act)
+            elif algorithm.startswith("td_"):
+                a = choose(lookahead(s), s, u_ex, u_exa, algorithm[3:])
+            else:
+                a = choose(Q[s], s, u_ex, u_exa, algorithm[2:])
+            k = _sample(probs_k[s][a], u_tr) if len(probs_k[s][a]) > 1 else 0
+            s2, r = nxt[s][a][k], rew[s][a][k]
+            term = terminal[s2]
+            if algorithm.startswith("q_"):
+                target = r + (0.0 if term else gamma * max(Q[s2][b] for b in range(A) if mask[s2][b]))
+                Q[s][a] += hp["eta"] * (target - Q[s][a])
+            else:
+                V[s] += hp["eta"] * (r + gamma * (0.0 if term else V[s2]) - V[s])
+            if algorithm == "qirl":
+                v_next = 0.0 if term else V[s2]
+                g = abs(amps[s][a]) ** 2
+                L = schedule(r, v_next, g, hp["k"])
+                amps[s] = dense_amplify(amps[s], a, L, hp["phi1"], hp["phi2"])
+            counter += 1
+            t += 1
+            ret += r
+            if term or t >= max_episode_steps:
+                break
+            s = s2
+        steps.append(t)
+        returns.append(ret)
+    return steps, returns, np.stack(amps), np.array(V), np.array(Q)
+
+
+def paper_schedule(r, v_next, g, k) -> int:
+    """ceil(k (r + V(s'))) >= 0, with the same 1e-9 rounding allowance as the library."""
+    return max(0, math.ceil(k * (r + v_next) - 1e-9))
