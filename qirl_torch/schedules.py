@@ -5,7 +5,7 @@ shape ``[B]``: ``reward`` r, ``next_value`` V(s') (0 at a terminal state), ``pro
 action's probability g *before* the update, ``k`` the per-learner coefficient. It returns int64
 ``[B]``, L >= 0. Schedules compose: :class:`GroverCap` and :class:`MaxClamp` wrap another schedule.
 
-The arithmetic runs in float64 and rounds with a tolerance of 1e-9, because the paper's formula
+The arithmetic runs in float64 and rounds with a tolerance of 1e-6 (float32 inputs carry relative errors of 6e-8), because the paper's formula
 sits exactly on integers: 0.07 * 100 is 7.000000000000001 in float64, whose ceiling is 8.
 """
 
@@ -16,7 +16,7 @@ import math
 import torch
 
 #: Round-off allowance when rounding real-valued counts to integers.
-ROUNDING_TOLERANCE = 1e-9
+ROUNDING_TOLERANCE = 1e-6
 
 #: Iteration count used where no finite count is defined (g = 0 in the Grover cap).
 UNBOUNDED = 2**31 - 1
@@ -29,7 +29,7 @@ def _evidence(reward: torch.Tensor, next_value: torch.Tensor, k: torch.Tensor) -
 class PaperSchedule:
     """L = ceil(k (r + V(s'))), negative values amplify nothing (Dong et al. 2012, Sec. III-B; k = 0.01).
 
-    ``ceil`` is taken with a tolerance: values within 1e-9 above an integer round down to it.
+    ``ceil`` is taken with a tolerance: values within 1e-6 above an integer round down to it.
     """
 
     def __call__(self, reward, next_value, prob, k) -> torch.Tensor:
@@ -44,7 +44,7 @@ class TruncatedSchedule:
     """L = int(k (r + V(s'))), truncated toward zero, negative values give 0.
 
     The integer variant used by Dong et al.'s earlier QRL (IEEE Trans. SMC-B 38(5), 2008), where
-    the count is ``int(k (r + V(s')))``; values within 1e-9 below an integer round up to it.
+    the count is ``int(k (r + V(s')))``; values within 1e-6 below an integer round up to it (0.01 in float32 times 100 is 0.99999998).
     """
 
     def __call__(self, reward, next_value, prob, k) -> torch.Tensor:
@@ -60,7 +60,7 @@ def optimal_grover_iterations(prob: torch.Tensor) -> torch.Tensor:
 
     The count that brings g closest to 1 at phi = pi without over-rotating (Dong et al. 2008 cap).
     For g = 1/4 (four uniform actions) the float value of pi/(4 theta) - 1/2 is 0.9999999999999998:
-    a plain ``int()`` gives 0, so the count is floored after adding a 1e-9 tolerance. g = 0 gives
+    a plain ``int()`` gives 0, so the count is floored after adding a 1e-6 tolerance. g = 0 gives
     :data:`UNBOUNDED`; g = 1 gives 0. ``prob`` real ``[...]``; returns int64 ``[...]``.
     """
     g = prob.to(torch.float64).clamp(0, 1)

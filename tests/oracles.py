@@ -129,5 +129,5 @@ def loop_learner(mdp, algorithm: str, hp: dict, num_episodes: int, max_episode_s
 
 
 def paper_schedule(r, v_next, g, k) -> int:
-    """ceil(k (r + V(s'))) >= 0, with the same 1e-9 rounding allowance as the library."""
-    return max(0, math.ceil(k * (r + v_next) - 1e-9))
+    """ceil(k (r + V(s'))) >= 0, with the same 1e-6 rounding allowance as the library."""
+    return max(0, math.ceil(k * (r + v_next) - 1e-6))

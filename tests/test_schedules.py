@@ -23,7 +23,7 @@ def test_rounding_trap():
     assert math.ceil(0.07 * 100) == 8
     k = torch.tensor([0.07], dtype=torch.float64)
     assert PaperSchedule()(torch.tensor([100.0]), torch.zeros(1), torch.ones(1) * 0.5, k).tolist() == [7]
-    # a value genuinely above an integer (beyond the 1e-9 allowance) still rounds up
+    # a value genuinely above an integer (beyond the 1e-6 allowance) still rounds up
     assert PaperSchedule()(torch.tensor([100.001]), torch.zeros(1), torch.ones(1), torch.tensor([0.01])).tolist() == [2]
 
 

@@ -1,0 +1,159 @@
+"""Range readings (+ optional goal bearing) -> one tabular state index, for tabular QiRL (Sec. V).
+
+The paper does not say how 16 continuous ranges become a state of its table. Our choice:
+
+1. **Sectors.** The ``N`` sensors are grouped into ``S`` sectors of equal width centred on the
+   angles ``2 pi j / S`` (sector 0 straight along +x / ahead); sector ``j`` reads the *minimum*
+   range of the sensors within half a sector width of its centre (inclusive, so with 16 sensors and
+   8 sectors sector ``j`` takes sensors ``2j-1, 2j, 2j+1``; neighbours share the sensor on their
+   boundary). ``sectors=None`` keeps one sector per sensor (the corridor's six pairs).
+2. **Range bins.** Each sector reading ``r`` gets bin ``k = #{edges <= r}`` in ``0..K-1`` with
+   ``K = len(edges) + 1`` (``torch.bucketize(..., right=True)``).
+3. **Bearing bins** (optional, ``bearing_sectors = G > 0``): the goal bearing ``b`` (from the
+   observation's ``cos b, sin b`` columns) gets bin ``floor((b + pi / G) / (2 pi / G)) mod G``;
+   bin 0 is centred on "goal straight ahead".
+4. **Index** (mixed radix, sector 0 least significant):
+   ``s = sum_j k_j K^j + K^S g``; ``num_states = K^S * max(G, 1)``.
+
+Defaults: 8 sectors x 3 bins = 6561 states (x 8 bearings = 52 488 for navigation); see
+``docs/envs.md`` for the edges we use per env and why.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torchrl.data import Categorical
+from torchrl.envs.transforms import Transform
+
+
+class RangeDiscretizer:
+    """Sector/bin discretiser (see the module docstring).
+
+    Args:
+        num_ranges: ``N``, the number of range columns at the start of the observation.
+        sectors: ``S`` (``N`` must be a multiple... no: any ``S >= 1``), or None for one per sensor.
+        edges: increasing bin edges (same unit as the ranges).
+        bearing_sectors: ``G``; 0 ignores the goal.
+        bearing_columns: observation columns of ``cos b`` and ``sin b`` (default ``N, N + 1``).
+        sensor_angles: angles (radians) of the sensors, default ``2 pi i / N``.
+    """
+
+    def __init__(
+        self,
+        num_ranges: int = 16,
+        sectors: int | None = 8,
+        edges=(10.0, 30.0),
+        bearing_sectors: int = 0,
+        bearing_columns: tuple[int, int] | None = None,
+        sensor_angles=None,
+    ):
+        if not isinstance(num_ranges, int) or num_ranges < 1:
+            raise ValueError(f"num_ranges must be a positive int, got {num_ranges!r}")
+        edges = torch.as_tensor(edges, dtype=torch.float32).reshape(-1)
+        if edges.numel() < 1 or not bool(torch.isfinite(edges).all()) or bool((edges.diff() <= 0).any()):
+            raise ValueError(f"edges must be a non-empty, finite, strictly increasing sequence, got {edges.tolist()}")
+        if not isinstance(bearing_sectors, int) or bearing_sectors < 0:
+            raise ValueError(f"bearing_sectors must be an int >= 0, got {bearing_sectors!r}")
+        if sensor_angles is None:
+            angles = torch.arange(num_ranges, dtype=torch.float64) * (2 * math.pi / num_ranges)
+        else:
+            angles = torch.as_tensor(sensor_angles, dtype=torch.float64).reshape(-1)
+            if angles.numel() != num_ranges:
+                raise ValueError(f"sensor_angles must have {num_ranges} entries, got {angles.numel()}")
+        if sectors is None:
+            members = torch.eye(num_ranges, dtype=torch.bool)
+        else:
+            if not isinstance(sectors, int) or sectors < 1:
+                raise ValueError(f"sectors must be a positive int or None, got {sectors!r}")
+            centres = torch.arange(sectors, dtype=torch.float64) * (2 * math.pi / sectors)
+            diff = torch.remainder(angles[None, :] - centres[:, None] + math.pi, 2 * math.pi) - math.pi
+            members = diff.abs() <= math.pi / sectors + 1e-9
+            empty = (~members.any(1)).nonzero().flatten().tolist()
+            if empty:
+                raise ValueError(f"sectors {empty} contain no sensor; use fewer sectors than {sectors}")
+        self.num_ranges = num_ranges
+        self.members = members  # [S, N]
+        self.num_sectors = members.shape[0]
+        self.edges = edges
+        self.num_bins = edges.numel() + 1
+        self.bearing_sectors = bearing_sectors
+        self.bearing_columns = (num_ranges, num_ranges + 1) if bearing_columns is None else tuple(bearing_columns)
+        self.range_states = self.num_bins**self.num_sectors
+        self.num_states = self.range_states * max(bearing_sectors, 1)
+        if self.num_states > 2**62:
+            raise ValueError(f"{self.num_states} states do not fit an int64 index; use fewer sectors or bins")
+        self._radix = self.num_bins ** torch.arange(self.num_sectors, dtype=torch.int64)
+
+    # ------------------------------------------------------------------ pieces
+    def sector_ranges(self, ranges: torch.Tensor) -> torch.Tensor:
+        """Minimum range per sector: ``[B, N] -> [B, S]``."""
+        m = self.members.to(ranges.device)
+        return ranges[..., None, :].masked_fill(~m, math.inf).amin(-1)
+
+    def range_bins(self, ranges: torch.Tensor) -> torch.Tensor:
+        """Bin of each sector, int64 ``[B, S]``."""
+        return torch.bucketize(self.sector_ranges(ranges).contiguous(), self.edges.to(ranges.device), right=True)
+
+    def bearing_bin(self, cos_b: torch.Tensor, sin_b: torch.Tensor) -> torch.Tensor:
+        """Bearing bin, int64 ``[B]``, bin 0 centred on bearing 0."""
+        G = self.bearing_sectors
+        b = torch.atan2(sin_b, cos_b).to(torch.float64)
+        return torch.floor((b + math.pi / G) / (2 * math.pi / G)).to(torch.int64).remainder(G)
+
+    def encode_bins(self, bins: torch.Tensor, bearing: torch.Tensor | None = None) -> torch.Tensor:
+        """``bins`` int64 ``[B, S]`` (+ bearing bin ``[B]``) -> state index int64 ``[B]``."""
+        s = (bins * self._radix.to(bins.device)).sum(-1)
+        if self.bearing_sectors:
+            s = s + self.range_states * bearing
+        return s
+
+    def decode(self, index: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """State index int64 ``[B]`` -> ``(bins int64 [B, S], bearing bin int64 [B] or None)``."""
+        if not isinstance(index, torch.Tensor) or index.dtype != torch.int64:
+            raise TypeError(f"index must be an int64 tensor, got {getattr(index, 'dtype', type(index).__name__)}")
+        if index.numel() and (int(index.min()) < 0 or int(index.max()) >= self.num_states):
+            raise ValueError(f"index values must lie in [0, {self.num_states}), got min {int(index.min())}, max {int(index.max())}")
+        bins = (index[..., None] // self._radix.to(index.device)) % self.num_bins
+        bearing = index // self.range_states if self.bearing_sectors else None
+        return bins, bearing
+
+    # ------------------------------------------------------------------ whole observation
+    def __call__(self, observation: torch.Tensor) -> torch.Tensor:
+        """Observation float ``[B, D]`` (ranges in the first ``N`` columns) -> int64 ``[B]``."""
+        if observation.shape[-1] < self.num_ranges:
+            raise ValueError(f"observation must have >= {self.num_ranges} columns, got shape {tuple(observation.shape)}")
+        bins = self.range_bins(observation[..., : self.num_ranges])
+        bearing = None
+        if self.bearing_sectors:
+            c, s = self.bearing_columns
+            if observation.shape[-1] <= max(c, s):
+                raise ValueError(f"bearing columns {self.bearing_columns} are outside an observation of shape {tuple(observation.shape)}")
+            bearing = self.bearing_bin(observation[..., c], observation[..., s])
+        return self.encode_bins(bins, bearing)
+
+    encode = __call__
+
+
+class DiscretizeObservation(Transform):
+    """TorchRL transform writing ``out_key`` (int64 ``[B]``, ``Categorical(num_states)``) from the
+    observation through a :class:`RangeDiscretizer`; the observation itself is kept, so the same
+    env feeds tabular and neural policies."""
+
+    def __init__(self, discretizer: RangeDiscretizer, in_key="observation", out_key="state"):
+        super().__init__(in_keys=[in_key], out_keys=[out_key])
+        self.discretizer = discretizer
+
+    def _apply_transform(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.discretizer(obs)
+
+    def _reset(self, tensordict, tensordict_reset):
+        return self._call(tensordict_reset)
+
+    def transform_observation_spec(self, observation_spec):
+        ref = observation_spec[self.in_keys[0]]
+        observation_spec[self.out_keys[0]] = Categorical(
+            self.discretizer.num_states, shape=ref.shape[:-1], dtype=torch.int64, device=ref.device
+        )
+        return observation_spec
