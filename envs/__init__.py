@@ -17,6 +17,16 @@ from .tabular import (
 )
 from .torchrl_env import TabularEnv
 
+# Robot navigation (Sec. V): grid world, corridor robot, sensors, discretiser, rendering.
+from . import gym_registration as _gym_registration  # registers the qirl/... gymnasium ids
+from .corridor import Corridor, CorridorParams, CorridorState, FloorPlan, diff_drive_step, office_floor_plan
+from .discretize import DiscretizeObservation, RangeDiscretizer
+from .grid_world import GridParams, GridState, GridWorld
+from .maps import builtin_map, generate_map, load_map, save_map_png
+from .nav_envs import CorridorEnv, CorridorGymEnv, GridNavEnv, GridNavGymEnv
+from .render import render, save_trajectories_png
+from .sensors import INFRARED, ULTRASONIC, RangeSensorModel, fuse_pair, range_tables
+
 __all__ = [
     "MARKOV58_GOAL",
     "MARKOV58_STARTS",
@@ -35,4 +45,31 @@ __all__ = [
     "step",
     "validate_mdp",
     "value_iteration",
+    # robot navigation (Sec. V)
+    "INFRARED",
+    "ULTRASONIC",
+    "Corridor",
+    "CorridorEnv",
+    "CorridorGymEnv",
+    "CorridorParams",
+    "CorridorState",
+    "DiscretizeObservation",
+    "FloorPlan",
+    "GridNavEnv",
+    "GridNavGymEnv",
+    "GridParams",
+    "GridState",
+    "GridWorld",
+    "RangeDiscretizer",
+    "RangeSensorModel",
+    "builtin_map",
+    "diff_drive_step",
+    "fuse_pair",
+    "generate_map",
+    "load_map",
+    "office_floor_plan",
+    "range_tables",
+    "render",
+    "save_map_png",
+    "save_trajectories_png",
 ]

@@ -33,7 +33,7 @@ class RangeDiscretizer:
 
     Args:
         num_ranges: ``N``, the number of range columns at the start of the observation.
-        sectors: ``S`` (``N`` must be a multiple... no: any ``S >= 1``), or None for one per sensor.
+        sectors: ``S >= 1`` (each must contain a sensor), or None for one sector per sensor.
         edges: increasing bin edges (same unit as the ranges).
         bearing_sectors: ``G``; 0 ignores the goal.
         bearing_columns: observation columns of ``cos b`` and ``sin b`` (default ``N, N + 1``).

@@ -31,9 +31,10 @@ C128 = torch.complex128
 # ----------------------------------------------------------------------------------------------
 
 
-def dense_q(phi: torch.Tensor, good: torch.Tensor, phi1: float, phi2: float) -> torch.Tensor:
+def dense_q(phi: torch.Tensor, good: torch.Tensor, phi1, phi2) -> torch.Tensor:
     """Q = -U P_1^{phi1} U^{-1} P_chi^{phi2} (eq. 8), U a unitary with U|1> = Phi, P_1 from eq. (9),
-    P_chi from eq. (10) (with |Phi_g><Phi_g| / g). ``phi`` complex128 [A] normalised, good bool [A]."""
+    P_chi from eq. (10) (with |Phi_g><Phi_g| / g). ``phi`` complex128 [A] normalised, good bool [A];
+    phases floats (returns [A, A]) or float64 tensors [P] (returns [P, A, A])."""
     a = phi.shape[0]
     gen = torch.Generator().manual_seed(123)
     cols = torch.randn(a, a, dtype=C128, generator=gen)
@@ -41,10 +42,14 @@ def dense_q(phi: torch.Tensor, good: torch.Tensor, phi1: float, phi2: float) -> 
     u, r = torch.linalg.qr(cols)
     u[:, 0] = u[:, 0] * r[0, 0]  # |r00| = 1, so U stays unitary and U e_1 = Phi
     assert torch.allclose(u[:, 0], phi, atol=1e-12)
+    phi1 = torch.as_tensor(phi1, dtype=torch.float64)
+    phi2 = torch.as_tensor(phi2, dtype=torch.float64)
+    e1 = torch.polar(torch.ones_like(phi1), phi1)[..., None, None]
+    e2 = torch.polar(torch.ones_like(phi2), phi2)[..., None, None]
     eye = torch.eye(a, dtype=C128)
-    e1, e2 = complex(math.cos(phi1), math.sin(phi1)), complex(math.cos(phi2), math.sin(phi2))
-    p1 = eye.clone()
-    p1[0, 0] = e1  # I - (1 - e1)|1><1|
+    one = torch.zeros(a, a, dtype=C128)
+    one[0, 0] = 1
+    p1 = eye - (1 - e1) * one  # I - (1 - e1)|1><1|
     phi_g = torch.where(good, phi, 0)
     g = phi_g.abs().square().sum()
     p_chi = eye - (1 - e2) / g * torch.outer(phi_g, phi_g.conj())
@@ -181,17 +186,15 @@ def test_shrink_to_matches_dense_oracle_on_complement(g, t):
 # ----------------------------------------------------------------------------------------------
 
 
-def _search_ranges(x, good, max_grover, n_phi=1201):
+def _search_ranges(x, good, max_grover, n_phi=2001):
     """For L = 0..max_grover Grover steps about x followed by one Q(phi, phi) about the result,
     phi on a grid over [0, pi]: the [min, max] of the good set's probability over the grid."""
+    phis = torch.linspace(0, math.pi, n_phi, dtype=torch.float64)
     ranges = []
     for steps in range(max_grover + 1):
         y = torch.linalg.matrix_power(dense_q(x, good, math.pi, math.pi), steps) @ x
-        probs = []
-        for phi in torch.linspace(0, math.pi, n_phi, dtype=torch.float64).tolist():
-            z = dense_q(y, good, phi, phi) @ y
-            probs.append(z[good].abs().square().sum().item())
-        probs = torch.tensor(probs)
+        z = dense_q(y, good, phis, phis) @ y  # [n_phi, A]
+        probs = z[:, good].abs().square().sum(-1)
         ranges.append((probs.min().item(), probs.max().item()))
     return ranges
 
@@ -208,7 +211,7 @@ def test_closed_form_against_phase_search(g):
     assert ranges[0][1] <= reach + 1e-12
     assert ranges[0][1] >= reach - 1e-5
     checked = 0
-    for t in torch.linspace(0.01, 1, 34, dtype=torch.float64).tolist():
+    for t in torch.linspace(0.005, 1, 100, dtype=torch.float64).tolist():
         if t <= g:
             continue
         reachable = [L for L, (lo, hi) in enumerate(ranges) if lo <= t <= hi]
@@ -223,7 +226,7 @@ def test_closed_form_against_phase_search(g):
         if not near_boundary:
             assert l_closed == l_search
         checked += 1
-    assert checked >= 10
+    assert checked >= 25
 
 
 def test_best_effort_under_max_iterations_matches_search():

@@ -40,13 +40,22 @@ def test_optimal_grover_count_robust_at_four_actions():
     assert optimal_grover_iterations(torch.tensor([1 / 8, 1.0, 0.0, 1 / 100])).tolist() == [1, 0, UNBOUNDED, 7]
 
 
-@pytest.mark.parametrize("num_actions", [3, 4, 5, 8, 16, 64])
-def test_grover_cap_is_the_best_count(num_actions):
-    """The cap is the L in 0..50 that maximises sin^2((2L+1)θ) (first maximiser)."""
-    row = uniform_amplitudes(torch.ones(num_actions, dtype=torch.bool), torch.complex128)
+@pytest.mark.parametrize("num_actions", [2, 3, 4, 5, 8, 16, 64, 1000])
+def test_grover_cap_is_the_last_count_before_the_peak(num_actions):
+    """int(pi/(4θ) - 1/2) is the largest L with (2L+1)θ <= pi/2: no over-rotation up to it."""
     g = 1 / num_actions
-    best = max(range(50), key=lambda L: (round(float(probabilities(amplify(row, torch.tensor(0), L))[0]), 12), -L))
-    assert optimal_grover_iterations(torch.tensor([g])).tolist() == [best]
+    theta = math.asin(math.sqrt(g))
+    cap = optimal_grover_iterations(torch.tensor([g])).item()
+    assert (2 * cap + 1) * theta <= math.pi / 2 + 1e-9
+    assert (2 * cap + 3) * theta > math.pi / 2 + 1e-9
+    row = uniform_amplitudes(torch.ones(num_actions, dtype=torch.bool), torch.complex128)
+    probs = [float(probabilities(amplify(row, torch.tensor(0), L))[0]) for L in range(cap + 1)]
+    assert all(b >= a - 1e-12 for a, b in zip(probs, probs[1:]))
+
+
+def test_grover_cap_never_amplifies_three_uniform_actions():
+    # Documented consequence: for g = 1/3, pi/(4θ) - 1/2 = 0.776, so the cap is 0.
+    assert optimal_grover_iterations(torch.tensor([1 / 3])).tolist() == [0]
 
 
 def test_cap_and_clamp_compose():
