@@ -1,35 +1,32 @@
 """qirl-torch: quantum-inspired reinforcement learning (Dong, Chen, Chu, Tarn 2012) in PyTorch."""
 
 from .amplitudes import measure, most_probable_action, probabilities, sample_categorical, uniform_amplitudes
+from .baselines import QLearning, TDControl
+from .hyperparameters import Hyperparameters
+from .learner import LearnerResult, TabularLearner, train
 from .operator import amplification_factors, amplification_scales, amplify
-from .phase_matching import (
-    ShrinkProbabilitySchedule,
-    SignedTargetSchedule,
-    TargetProbabilitySchedule,
-    amplify_set,
-    amplify_set_to,
-    amplify_to,
-    iterations_needed,
-    matched_phase,
-    shrink_to,
-)
+from .qirl import QiRL
+from .schedules import GroverCap, MaxClamp, PaperSchedule, TruncatedSchedule, optimal_grover_iterations
 
 __all__ = [
+    "GroverCap",
+    "Hyperparameters",
+    "LearnerResult",
+    "MaxClamp",
+    "PaperSchedule",
+    "QLearning",
+    "QiRL",
+    "TDControl",
+    "TabularLearner",
+    "TruncatedSchedule",
     "amplification_factors",
     "amplification_scales",
     "amplify",
-    "amplify_set",
-    "amplify_set_to",
-    "amplify_to",
-    "iterations_needed",
-    "matched_phase",
-    "shrink_to",
-    "ShrinkProbabilitySchedule",
-    "SignedTargetSchedule",
-    "TargetProbabilitySchedule",
     "measure",
     "most_probable_action",
+    "optimal_grover_iterations",
     "probabilities",
     "sample_categorical",
+    "train",
     "uniform_amplitudes",
 ]

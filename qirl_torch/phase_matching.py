@@ -68,11 +68,16 @@ boolean mask as the good set (eq. 10 with Phi_g the projection on the set).
 Conventions and non-smooth points
 ---------------------------------
 * Rows with nothing to do are returned exactly unchanged: g = 0 (nothing to amplify: Q only
-  changes a global phase there), and t <= g (t >= g for shrinking). Otherwise the output is the
-  exact operator result, renormalised: its global phase is Q's (Q(0, 0) = -I, so as t -> g+ the
-  output tends to -Phi, while at t = g it is Phi).
-* Probabilities are continuous in (g, t). The complex output (its phases) jumps where the number L
-  of Grover iterations changes (g < 1/4, 3 (2L+1) theta = tau) and at t = g as just said.
+  changes a global phase there), and t <= g (t >= g for shrinking).
+* Global phase: the matched step is Q(phi, phi) times the global phase -e^{-i phi}, i.e. the
+  factors c_g' = -e^{-i phi} c_g = (s + 2u) + i sin(phi) and c_b' = -e^{-i phi} c_b = s. A global
+  phase changes no probability and no later update (Q depends on |Phi><Phi| only), and with it the
+  step tends to the identity as t -> g (plain Q(0, 0) = -I would flip the row's sign there). The
+  Grover iterations are applied as they are (eq. 12). So the output equals
+  -e^{-i phi} Q(phi, phi) Q(pi, pi)^L Phi, renormalised.
+* Probabilities are continuous in (g, t), and so is the complex output at t = g and at the first
+  iteration boundary (L = 0 -> 1, where the matched phase is pi). At the later boundaries
+  (g < 1/4, 3 (2L+1) theta = tau, L >= 2) the relative phase of the good and bad components jumps.
 * Derivatives do not exist at t = g (phi ~ sqrt(t - g)), at t = 1 (the bad factor s = sqrt(1 - t)
   has an infinite derivative; we return the derivative 0 there instead of inf/NaN), at the L
   boundaries above (g = 1/4 with t -> 1 is the first of them), at g = 0, and where a target is
@@ -139,18 +144,19 @@ def _grover_steps(g: torch.Tensor, t: torch.Tensor, max_iterations: int) -> torc
 
 
 def _matched_step(g: torch.Tensor, b: torch.Tensor, t: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """(c_g, c_b) of one application of Q(phi, phi) with the matched phase taking g to t.
+    """(c_g, c_b) of one application of Q(phi, phi) with the matched phase taking g to t, times the
+    global phase -e^{-i phi}: c_g = (s + 2u) + i sin(phi), c_b = s (module docstring).
 
     Needs 0 < g < 1, b = 1 - g and g <= t <= one-step reach of g (float64 ``[...]``).
     Returns complex128 ``[...]``; g |c_g|^2 = t and b |c_b|^2 = 1 - t.
     """
     s = _safe_sqrt((1 - t) / b)
     u = ((t - g) / (b * (1 + s) * 4 * g)).clamp(0, 1)  # sin^2(phi/2) = (1 - s) / (4g)
-    cos_phi = 1 - 2 * u
     sin_phi = 2 * _safe_sqrt(u * (1 - u))
-    e = torch.complex(cos_phi, sin_phi)
-    c_b = -s * e
-    c_g = e * torch.complex(-(s + 2 * u), -sin_phi)
+    # c_b = -e s and c_g = e (-(s + 2u) - i sin phi), e = e^{i phi}, times the global phase -1/e
+    # so that the step tends to the identity as t -> g (see "Conventions" in the module docstring).
+    c_b = torch.complex(s, torch.zeros_like(s))
+    c_g = torch.complex(s + 2 * u, sin_phi)
     return c_g, c_b
 
 
@@ -343,8 +349,9 @@ def amplify_to(amplitudes: torch.Tensor, action: torch.Tensor, target_prob, *, m
         complex ``[..., A]`` of the input dtype, normalised, out of place: the chosen action has
         probability t (best effort beyond ``max_iterations``). Rows with g = 0 (nothing to
         amplify) or t = g are returned unchanged; masked (zero) amplitudes stay exactly zero.
-        Equal to ``amplify(amplify(x, a, L, pi, pi), a, 1, phi, phi)`` with
-        L = ``iterations_needed(g, t) - 1`` and phi = ``matched_phase(g_L, t)``.
+        Equal to ``-exp(-i phi) * amplify(amplify(x, a, L, pi, pi), a, 1, phi, phi)`` with
+        L = ``iterations_needed(g, t) - 1``, g_L the chosen probability after those L iterations
+        and phi = ``matched_phase(g_L, t)`` (the global phase makes t -> g continuous).
     """
     check_normalised(amplitudes)
     chosen = _check_action(action, amplitudes)

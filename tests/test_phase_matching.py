@@ -58,11 +58,11 @@ def dense_q(phi: torch.Tensor, good: torch.Tensor, phi1, phi2) -> torch.Tensor:
 
 def oracle_amplify_to(x: torch.Tensor, good: torch.Tensor, grover_steps: int, phase_fn) -> torch.Tensor:
     """Q(pi, pi)^L about x (matrix power), then one Q(phi, phi) about the result, with phi given
-    by ``phase_fn(g_L)``."""
+    by ``phase_fn(g_L)``, times the global phase -e^{-i phi} that amplify_to documents."""
     y = torch.linalg.matrix_power(dense_q(x, good, math.pi, math.pi), grover_steps) @ x
     g_l = y[good].abs().square().sum().item()
     phi = phase_fn(g_l)
-    return dense_q(y, good, phi, phi) @ y
+    return -complex(math.cos(phi), -math.sin(phi)) * (dense_q(y, good, phi, phi) @ y)
 
 
 def random_rows(batch, a, dtype=C128, seed=0, masked=None):
@@ -230,7 +230,7 @@ def test_closed_form_against_phase_search(g):
 
 
 def test_best_effort_under_max_iterations_matches_search():
-    g, a, action = 0.05, 4, 2
+    g, a, action = 0.01, 4, 2  # g_1 = sin^2(3 theta) < 1/4: two applications reach about 0.61
     x = row_with_prob(g, a, action, seed=2)
     good = torch.zeros(a, dtype=torch.bool)
     good[action] = True
@@ -303,9 +303,11 @@ def test_target_equal_or_below_g_is_identity():
     x = random_rows((5,), 4, seed=6)
     action = torch.tensor([0, 1, 2, 3, 0])
     g = prob(x, action)
-    assert torch.equal(amplify_to(x, action, g), x)
+    # t = g up to round-off in g: the output is continuous there (phase sqrt(t - g) ~ 1e-8).
+    torch.testing.assert_close(amplify_to(x, action, g), x, atol=1e-6, rtol=0)
+    torch.testing.assert_close(shrink_to(x, action, g), x, atol=1e-6, rtol=0)
+    torch.testing.assert_close(amplify_to(x, action, g + 1e-9), x, atol=1e-3, rtol=0)
     assert torch.equal(amplify_to(x, action, g * 0.5), x)
-    assert torch.equal(shrink_to(x, action, g), x)
     assert torch.equal(shrink_to(x, action, (g + 1) / 2), x)
     assert torch.equal(iterations_needed(g, g), torch.zeros(5, dtype=torch.int64))
 
@@ -355,7 +357,8 @@ def test_batched_equals_per_row_loop(dtype):
         for i in range(3):
             for j in range(8):
                 row = amplify_to(x[i, j], action[i, j], t[i, j], shrink=shrink)
-                torch.testing.assert_close(batched[i, j], row, atol=0, rtol=0)
+                # Identical up to a few ulps (reductions may vectorise differently).
+                torch.testing.assert_close(batched[i, j], row, atol=4 * torch.finfo(dtype).eps, rtol=0)
     # Rows need different iteration counts in one call.
     assert len(set(iterations_needed(prob(x, action), t).flatten().tolist())) > 1
 
@@ -381,13 +384,18 @@ def test_gradcheck_amplify_to():
     # Rows: g < 1/4 needing Grover steps, g < 1/4 one step, g > 1/4; a masked entry. Away from
     # t = g, t = 1 and the iteration-count boundaries.
     x = torch.stack(
-        [row_with_prob(0.02, 4, 0, 1), row_with_prob(0.1, 4, 1, 2), row_with_prob(0.4, 4, 2, 3)]
+        [
+            row_with_prob(0.005, 4, 0, 0),
+            row_with_prob(0.02, 4, 0, 1),
+            row_with_prob(0.1, 4, 1, 2),
+            row_with_prob(0.4, 4, 2, 3),
+        ]
     )
-    x[1, 3] = 0
+    x[2, 3] = 0
     x = _normalised(x)
-    action = torch.tensor([0, 1, 2])
-    t = torch.tensor([0.9, 0.35, 0.8], dtype=torch.float64)
-    assert iterations_needed(prob(x, action), t).tolist() == [3, 1, 1]
+    action = torch.tensor([0, 0, 1, 2])
+    t = torch.tensor([0.9, 0.9, 0.35, 0.8], dtype=torch.float64)
+    assert iterations_needed(prob(x, action), t).tolist() == [4, 2, 1, 1]
     fn = lambda x, t: amplify_to(_normalised(x), action, t)  # noqa: E731
     assert torch.autograd.gradcheck(fn, (x.clone().requires_grad_(), t.clone().requires_grad_()))
 
@@ -437,18 +445,18 @@ def test_property_valid_inputs(seed, batch, a, dtype, shrink, target):
     t = torch.full((batch,), target, dtype=torch.float64)
     t[0] = torch.rand((), generator=gen, dtype=torch.float64)
     g = prob(x, action)
+    chosen = torch.nn.functional.one_hot(action, a).bool()
+    g_zero = (x[chosen] == 0)
+    others_zero = torch.where(chosen, 0, x).abs().sum(-1) == 0  # g = 1 exactly
     out = amplify_to(x, action, t, shrink=shrink)
     tol = 2e-5 if dtype == torch.complex64 else 1e-12
     assert out.dtype == dtype
     assert torch.isfinite(torch.view_as_real(out)).all()
     assert (out.abs().square().sum(-1).double() - 1).abs().max() < tol
     assert (out[masked] == 0).all()
-    if shrink:
-        expected = torch.where((g > 0) & (g < 1) | (t >= g), t, g)
-        expected = torch.where(g == 0, 0.0, expected)
-        expected = torch.where((g >= 1) & (t < g), g, expected)
-    else:
-        expected = torch.where(g > 0, torch.maximum(t, g), g)
+    up = (t > g) & ~g_zero  # amplify the action
+    down = (t < g) & ~others_zero & shrink  # amplify the complement
+    expected = torch.where(up | down, t, g)
     assert (prob(out, action) - expected).abs().max() < tol
 
 
