@@ -5,6 +5,17 @@ from .baselines import QLearning, TDControl
 from .hyperparameters import Hyperparameters
 from .learner import LearnerResult, TabularLearner, train
 from .operator import amplification_factors, amplification_scales, amplify
+from .phase_matching import (
+    ShrinkProbabilitySchedule,
+    SignedTargetSchedule,
+    TargetProbabilitySchedule,
+    amplify_set,
+    amplify_set_to,
+    amplify_to,
+    iterations_needed,
+    matched_phase,
+    shrink_to,
+)
 from .qirl import QiRL
 from .schedules import GroverCap, MaxClamp, PaperSchedule, TruncatedSchedule, optimal_grover_iterations
 
@@ -16,12 +27,21 @@ __all__ = [
     "PaperSchedule",
     "QLearning",
     "QiRL",
+    "ShrinkProbabilitySchedule",
+    "SignedTargetSchedule",
     "TDControl",
     "TabularLearner",
+    "TargetProbabilitySchedule",
     "TruncatedSchedule",
     "amplification_factors",
     "amplification_scales",
     "amplify",
+    "amplify_set",
+    "amplify_set_to",
+    "amplify_to",
+    "iterations_needed",
+    "matched_phase",
+    "shrink_to",
     "measure",
     "most_probable_action",
     "optimal_grover_iterations",
