@@ -135,7 +135,7 @@ def test_truncation_is_not_termination():
     assert td["next", "terminated"].flatten().tolist() == [True, False, True]
     assert td["next", "truncated"].flatten().tolist() == [False, True, False]
     assert td["next", "done"].flatten().tolist() == [True, True, True]
-    assert td["next", "observation"].tolist() == [2, 0, 2]  # the real last state, not a reset one
+    assert td["next", "observation"].tolist() == [2, 1, 2]  # the real last state, not a reset one
     assert td["next", "step_count"].flatten().tolist() == [2, 2, 1]
 
 
@@ -179,14 +179,14 @@ def test_rand_action_respects_the_mask(chain):
     env = TabularEnv(chain, B, starts4(B), seed=0)
     td = env.reset()
     torch.manual_seed(0)
-    for _ in range(5):
+    for t in range(5):
         td = env.rand_action(td)
         valid = chain.action_mask[env.state, td["action"]]
         assert valid.all()
-        # every valid action of S1 shows up
-        s1 = env.state == 0
-        if s1.any():
-            assert set(td["action"][s1].tolist()) == set(chain.action_mask[0].nonzero().flatten().tolist())
+        if t == 0:  # 100 learners per start state: every valid action of each start shows up
+            for s in MARKOV58_STARTS:
+                got = set(td["action"][env.state == s].tolist())
+                assert got == set(chain.action_mask[s].nonzero().flatten().tolist())
         td = env.step_and_maybe_reset(td)[1]
 
 
