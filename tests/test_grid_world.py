@@ -1,0 +1,249 @@
+"""Grid world (Sec. V-A, Figs. 5-7): maps, batched step vs a per-robot loop, rewards, discretiser."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from qirl_envs.discretize import RangeDiscretizer
+from qirl_envs.grid_world import GridParams, GridState, GridWorld, move_offsets
+from qirl_envs.maps import MAP_DIR, builtin_map, generate_map, inflate, load_map, save_map_png, validate_map
+from qirl_envs.render import render_grid, save_trajectories_png
+from qirl_envs.sensors import ray_march_reference, sensor_angles
+
+
+def small_map(seed=0, h=60, w=80):
+    return generate_map("sparse", height=h, width=w, seed=seed, num_obstacles=8)
+
+
+@pytest.fixture(scope="module")
+def world():
+    return GridWorld([small_map(0), small_map(1)], GridParams(max_range=20.0, robot_radius=2.0, step_size=3, goal_radius=4.0, min_goal_distance=30.0, max_steps=50))
+
+
+# ------------------------------------------------------------------ maps
+def test_builtin_maps_are_small_files_of_paper_size():
+    for name in ("sparse", "clustered"):
+        m = builtin_map(name)
+        assert m.shape == (400, 600) and m.dtype == torch.bool
+        assert 0.02 < m.float().mean().item() < 0.2
+        assert m[0].all() and m[-1].all() and m[:, 0].all() and m[:, -1].all()  # border wall
+        assert (MAP_DIR / f"{name}.png").stat().st_size < 100_000
+    assert torch.equal(builtin_map("sparse"), generate_map("sparse", seed=0))
+    assert torch.equal(builtin_map("clustered"), generate_map("clustered", seed=1))
+
+
+def test_generator_is_seeded():
+    assert torch.equal(generate_map("clustered", 80, 100, seed=5), generate_map("clustered", 80, 100, seed=5))
+    assert not torch.equal(generate_map("sparse", 80, 100, seed=5), generate_map("sparse", 80, 100, seed=6))
+    with pytest.raises(ValueError, match="kind"):
+        generate_map("maze")
+
+
+def test_map_file_round_trips(tmp_path):
+    m = small_map(3)
+    save_map_png(m, tmp_path / "m.png")
+    assert torch.equal(load_map(tmp_path / "m.png"), m)
+    np.save(tmp_path / "m.npy", m.numpy().astype(np.uint8))
+    assert torch.equal(load_map(tmp_path / "m.npy"), m)
+    np.savez(tmp_path / "m.npz", map=m.numpy())
+    assert torch.equal(load_map(tmp_path / "m.npz"), m)
+    (tmp_path / "m.txt").write_text("\n".join("".join("#" if v else "." for v in row) for row in m.numpy()[::-1]))
+    assert torch.equal(load_map(tmp_path / "m.txt"), m)
+
+
+def test_malformed_maps_raise(tmp_path):
+    with pytest.raises(FileNotFoundError, match="nope.png"):
+        load_map(tmp_path / "nope.png")
+    np.save(tmp_path / "cube.npy", np.zeros((10, 10, 2)))
+    with pytest.raises(ValueError, match="2-D"):
+        load_map(tmp_path / "cube.npy")
+    np.save(tmp_path / "half.npy", np.full((10, 10), 0.5))
+    with pytest.raises(ValueError, match="0/1"):
+        load_map(tmp_path / "half.npy")
+    with pytest.raises(ValueError, match="NaN"):
+        validate_map(np.full((10, 10), np.nan))
+    with pytest.raises(ValueError, match="no free cell"):
+        validate_map(torch.ones(10, 10, dtype=torch.bool))
+    with pytest.raises(ValueError, match="at least"):
+        validate_map(torch.zeros(3, 10, dtype=torch.bool))
+    (tmp_path / "bad.txt").write_text("#..\n#.\n")
+    with pytest.raises(ValueError, match="different lengths"):
+        load_map(tmp_path / "bad.txt")
+    (tmp_path / "bad.png").write_bytes(b"not a png")
+    with pytest.raises(ValueError, match="could not be read"):
+        load_map(tmp_path / "bad.png")
+    (tmp_path / "m.csv").write_text("0,1")
+    with pytest.raises(ValueError, match="extension"):
+        load_map(tmp_path / "m.csv")
+    with pytest.raises(TypeError, match="torch.Tensor"):
+        validate_map([[0, 1]])
+
+
+def test_inflate_matches_brute_force():
+    m = small_map(4, 30, 40)
+    r = 2.5
+    got = inflate(m, r)
+    ys, xs = m.nonzero(as_tuple=True)
+    yy, xx = torch.meshgrid(torch.arange(30), torch.arange(40), indexing="ij")
+    d2 = (yy[..., None] - ys) ** 2 + (xx[..., None] - xs) ** 2
+    ref = (d2 <= r * r).any(-1)
+    ref |= (yy < 2) | (yy > 27) | (xx < 2) | (xx > 37)  # within 2.5 of the outside wall
+    assert torch.equal(got, ref)
+
+
+# ------------------------------------------------------------------ dynamics
+def loop_step(world: GridWorld, xy, goal, map_id, t, action):
+    """Per-robot plain-Python reference of GridWorld.step for one robot."""
+    p = world.params
+    mv = move_offsets(p.step_size)[action].tolist()
+    n = max(abs(v) for v in move_offsets(p.step_size).flatten().tolist())
+    x, y = xy
+    end, collided = None, False
+    for j in range(1, n + 1):
+        cx, cy = x + round(j / n * mv[0]), y + round(j / n * mv[1])
+        inside = 0 <= cx < world.width and 0 <= cy < world.height
+        blocked = not inside or bool(world.cspace[map_id, min(max(cy, 0), world.height - 1), min(max(cx, 0), world.width - 1)])
+        if blocked:
+            end, collided = (min(max(cx, 0), world.width - 1), min(max(cy, 0), world.height - 1)), True
+            break
+        end = (cx, cy)
+    ranges = [ray_march_reference(world.grids[map_id], end[0], end[1], a, p.max_range, p.ray_step) for a in sensor_angles(p.num_sensors).tolist()]
+    reached = not collided and (end[0] - goal[0]) ** 2 + (end[1] - goal[1]) ** 2 <= p.goal_radius**2
+    reward = p.collision_reward if collided else (p.goal_reward if reached else p.step_reward)
+    term = collided or reached
+    return end, ranges, reward, term, (not term) and t + 1 >= p.max_steps
+
+
+def test_batched_step_matches_per_robot_loop(world):
+    g = torch.Generator().manual_seed(0)
+    B = 24
+    state, _ = world.reset(B, g)
+    for _ in range(6):
+        action = torch.randint(0, 8, (B,), generator=g)
+        new, obs, reward, term, trunc = world.step(state, action)
+        for b in range(B):
+            end, ranges, r, te, tr = loop_step(world, state.xy[b].tolist(), state.goal[b].tolist(), int(state.map_id[b]), int(state.t[b]), int(action[b]))
+            assert new.xy[b].tolist() == list(end)
+            assert obs[b, :16].tolist() == pytest.approx(ranges, abs=1e-6)
+            assert (reward[b].item(), bool(term[b]), bool(trunc[b])) == (r, te, tr)
+        state, _ = world.reset(B, g, state=new, mask=term | trunc)
+
+
+def test_reset_samples_free_starts_and_far_goals(world):
+    g = torch.Generator().manual_seed(1)
+    s, obs = world.reset(256, g)
+    assert not world.collides(s.map_id, s.xy).any()
+    assert torch.equal(s.map_id, torch.arange(256) % 2)
+    far = (s.goal - s.xy).double().norm(dim=-1) >= world.params.min_goal_distance
+    assert far.float().mean() > 0.95
+    d = (s.goal - s.xy).float()
+    assert torch.allclose(obs[:, 18], d.norm(dim=-1))
+    assert torch.allclose(obs[:, 16], torch.cos(torch.atan2(d[:, 1], d[:, 0])))
+    s2, _ = world.reset(256, torch.Generator().manual_seed(1))
+    assert torch.equal(s.xy, s2.xy) and torch.equal(s.goal, s2.goal)
+
+
+def test_partial_reset_keeps_other_robots(world):
+    g = torch.Generator().manual_seed(2)
+    s, _ = world.reset(8, g)
+    s = GridState(s.xy, s.goal, s.map_id, s.t + 5)
+    mask = torch.tensor([1, 0, 1, 0, 0, 0, 0, 1], dtype=torch.bool)
+    n, _ = world.reset(8, g, state=s, mask=mask)
+    assert torch.equal(n.t, torch.where(mask, 0, 5))
+    assert torch.equal(n.xy[~mask], s.xy[~mask])
+
+
+def test_rewards_goal_collision_truncation():
+    grid = torch.zeros(40, 40, dtype=torch.bool)
+    grid[:, 30:] = True
+    w = GridWorld(grid, GridParams(robot_radius=1.0, step_size=2, max_range=10.0, goal_radius=1.0, max_steps=3))
+    s, _ = w.reset(3, None, start=torch.tensor([[10, 10], [27, 10], [10, 20]]), goal=torch.tensor([[12, 10], [5, 5], [2, 2]]))
+    s, obs, r, te, tr = w.step(s, torch.tensor([0, 0, 4]))  # east to goal, east into wall, west
+    assert r.tolist() == [100.0, -100.0, -1.0] and te.tolist() == [True, True, False] and not tr.any()
+    assert s.xy[1].tolist() == [29, 10]  # stopped at the first blocked cell (x = 29 is within r of the wall)
+    s, *_ = w.step(s, torch.tensor([4, 4, 4]))
+    s, _, r, te, tr = w.step(s, torch.tensor([4, 4, 4]))
+    assert tr[2] and not te[2]  # time limit: truncated, not terminated
+    wander = GridWorld(grid, GridParams(task="wander", robot_radius=1.0, step_size=2, max_range=10.0))
+    s, obs = wander.reset(1, None, start=torch.tensor([[10, 10]]))
+    assert obs.shape == (1, 16)
+    _, _, r, te, _ = wander.step(s, torch.tensor([2]))
+    assert r.tolist() == [1.0] and not te.any()
+
+
+def test_bad_starts_and_params_raise(world):
+    with pytest.raises(ValueError, match="outside"):
+        world.reset(1, None, start=torch.tensor([[500, 1]]))
+    with pytest.raises(ValueError, match="shape"):
+        world.reset(2, None, start=torch.tensor([[5, 5]]))
+    with pytest.raises(TypeError, match="int64"):
+        world.reset(1, None, start=torch.tensor([[5.0, 5.0]]))
+    with pytest.raises(ValueError, match="collision"):
+        world.reset(1, None, start=torch.tensor([[0, 0]]))
+    with pytest.raises(ValueError, match="task"):
+        GridParams(task="fly")
+    with pytest.raises(ValueError, match="step_size"):
+        GridParams(step_size=0)
+    with pytest.raises(ValueError, match="one shape"):
+        GridWorld([small_map(0), small_map(1, 50, 80)])
+
+
+# ------------------------------------------------------------------ discretiser
+def test_discretizer_sectors_and_bins_by_hand():
+    d = RangeDiscretizer(16, sectors=8, edges=(10.0, 30.0))
+    assert d.members[0].nonzero().flatten().tolist() == [0, 1, 15]
+    assert d.members[3].nonzero().flatten().tolist() == [5, 6, 7]
+    r = torch.full((1, 16), 50.0)
+    r[0, 1] = 9.0  # sectors 0 and 1 see it
+    r[0, 8] = 10.0  # sector 4: bin 1 (edges are inclusive on the left)
+    assert d.range_bins(r).tolist() == [[0, 0, 2, 2, 1, 2, 2, 2]]
+    assert d(r).item() == 0 + 0 * 3 + 2 * 9 + 2 * 27 + 1 * 81 + 2 * 243 + 2 * 729 + 2 * 2187
+    assert d.num_states == 3**8
+
+
+def test_discretizer_round_trips():
+    d = RangeDiscretizer(16, sectors=4, edges=(5.0, 15.0), bearing_sectors=8)
+    idx = torch.arange(d.num_states)
+    bins, bearing = d.decode(idx)
+    assert torch.equal(d.encode_bins(bins, bearing), idx)
+    g = torch.Generator().manual_seed(0)
+    ranges = torch.rand(500, 16, generator=g) * 20
+    b = torch.rand(500, generator=g) * 2 * math.pi - math.pi
+    obs = torch.cat([ranges, torch.cos(b)[:, None], torch.sin(b)[:, None]], -1)
+    s = d(obs)
+    bins2, bearing2 = d.decode(s)
+    assert torch.equal(bins2, d.range_bins(ranges))
+    ref_bearing = torch.tensor([int(math.floor((v + math.pi / 8) / (math.pi / 4))) % 8 for v in b.tolist()])
+    assert torch.equal(bearing2, ref_bearing)
+
+
+def test_discretizer_errors():
+    with pytest.raises(ValueError, match="increasing"):
+        RangeDiscretizer(edges=(3.0, 1.0))
+    with pytest.raises(ValueError, match="no sensor"):
+        RangeDiscretizer(4, sectors=16)
+    d = RangeDiscretizer(16, sectors=2, edges=(1.0,))
+    with pytest.raises(ValueError, match="index values"):
+        d.decode(torch.tensor([4]))
+    with pytest.raises(TypeError, match="int64"):
+        d.decode(torch.tensor([1.0]))
+    with pytest.raises(ValueError, match="columns"):
+        d(torch.zeros(2, 8))
+
+
+# ------------------------------------------------------------------ rendering
+def test_render_and_trajectory_png(world, tmp_path):
+    s, _ = world.reset(3, torch.Generator().manual_seed(0))
+    img = render_grid(world, s)
+    assert img.shape == (60, 80, 3) and img.dtype == np.uint8
+    x, y = s.xy[s.map_id == 0][0].tolist()
+    assert img[59 - y, x].tolist() == [40, 90, 220]  # robot (blue) at its cell, image row flipped
+    oy, ox = world.grids[0].nonzero()[0].tolist()
+    assert img[59 - oy, ox].sum() < 255 * 3  # obstacles are not white
+    path = tmp_path / "traj.png"
+    save_trajectories_png(path, world, [np.array([[10, 10], [20, 15], [30, 30]])], goals=[[30, 30]], title="t")
+    assert path.stat().st_size > 1000
+    with pytest.raises(ValueError, match="shape"):
+        save_trajectories_png(path, world, [np.zeros((3, 3))])
