@@ -228,3 +228,17 @@ def test_random_chain_graph_argument_errors():
         random_chain_edges(seed=0, action_size_probs=(0.5, 0.5))
     with pytest.raises(RuntimeError, match=r"no graph with the required properties in 3 tries"):
         random_chain_edges(seed=0, action_size_probs=(1.0, 0.0, 0.0, 0.0), max_tries=3)
+
+
+def test_docs_properties_table_matches_the_file():
+    doc = (Path(__file__).parents[1] / "docs" / "markov58-graph.md").read_text()
+    _, rows = read_file_plainly(markov58_path())
+    succ = successors(58, [(s - 1, a, t - 1) for s, a, t in rows])
+    sizes = [len(succ[s]) for s in range(58) if s != MARKOV58_GOAL]
+    hist = re.search(r"\| number of states \(of 57\) \| (\d+) \| (\d+) \| (\d+) \| (\d+) \|", doc)
+    assert [int(x) for x in hist.groups()] == [sizes.count(n) for n in (1, 2, 3, 4)]
+    for s0 in MARKOV58_STARTS:
+        row = re.search(rf"\| S{s0 + 1} +\| (\d+) +\| \*\*(\d+)\*\* +\| [\d.]+ +\| (\d+) +\| (\d+) +\|", doc)
+        n, d, seen, unseen = (int(x) for x in row.groups())
+        assert (n, d, seen, unseen) == (len(succ[s0]), bfs_dist(succ, s0, MARKOV58_GOAL), len(reach(succ, s0, MARKOV58_GOAL)),
+                                        58 - len(reach(succ, s0, MARKOV58_GOAL)))
