@@ -13,11 +13,13 @@ import torch
 from ._checks import check_complex, check_normalised, check_tensor
 
 
-def uniform_amplitudes(action_mask: torch.Tensor, dtype: torch.dtype = torch.complex64) -> torch.Tensor:
+def uniform_amplitudes(action_mask: torch.Tensor, dtype: torch.dtype = torch.complex64, allow_empty: bool = False) -> torch.Tensor:
     """The uniform superposition over each row's valid actions: alpha_x = 1/sqrt(|A(s)|).
 
     Args:
-        action_mask: bool ``[..., A]``, True where the action is valid. Every row needs one.
+        action_mask: bool ``[..., A]``, True where the action is valid. Every row needs one,
+            unless ``allow_empty``: then rows without valid actions (terminal states, from which
+            nothing is measured) are all zero.
         dtype: complex64 or complex128.
 
     Returns:
@@ -31,11 +33,11 @@ def uniform_amplitudes(action_mask: torch.Tensor, dtype: torch.dtype = torch.com
     if action_mask.ndim < 1:
         raise ValueError(f"action_mask must have shape [..., A], got {tuple(action_mask.shape)}")
     counts = action_mask.sum(-1, keepdim=True)
-    if (counts == 0).any():
+    if not allow_empty and (counts == 0).any():
         row = tuple(int(i) for i in (counts[..., 0] == 0).nonzero()[0])
         raise ValueError(f"action_mask row {row} has no valid action")
     real = torch.complex64 if dtype == torch.complex64 else torch.complex128
-    value = counts.to(torch.float64).rsqrt()
+    value = counts.clamp_min(1).to(torch.float64).rsqrt()
     return torch.where(action_mask, value, 0.0).to(real)
 
 

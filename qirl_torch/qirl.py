@@ -49,8 +49,10 @@ class QiRL:
         return f"QiRL(schedule={self.schedule!r}, dtype={self.dtype})"
 
     def init_tables(self, action_mask: torch.Tensor, batch_size: int, value_dtype=torch.float32) -> dict:
-        """Uniform amplitudes over A(s) and V = 0: ``action_mask`` bool ``[S, A]`` -> tables ``[B, ...]``."""
-        amplitudes = uniform_amplitudes(action_mask, self.dtype).expand(batch_size, -1, -1).clone()
+        """Uniform amplitudes over A(s) and V = 0: ``action_mask`` bool ``[S, A]`` -> tables ``[B, ...]``.
+
+        States without actions (terminal) get an all-zero row; nothing is ever measured there."""
+        amplitudes = uniform_amplitudes(action_mask, self.dtype, allow_empty=True).expand(batch_size, -1, -1).clone()
         values = torch.zeros(batch_size, action_mask.shape[0], dtype=value_dtype, device=action_mask.device)
         return {"amplitudes": amplitudes, "values": values}
 

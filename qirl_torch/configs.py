@@ -1,0 +1,90 @@
+"""Named configurations of the tabular QiRL learner, each with its source.
+
+``make_qirl(name)`` returns the algorithm object; the per-learner hyperparameters that a
+configuration needs (phases, k) are given by ``config_hyperparameters(name)``, to be merged into
+:meth:`Hyperparameters.create`/``grid``. The measured comparison behind the default is in
+docs/results-robustness.md.
+
+| name | reinforcement | source |
+|---|---|---|
+| ``"paper"`` | Q(pi, pi)^L, L = ceil(0.01 (r + V(s'))) | Dong et al. 2012, Sec. III-B / Fig. 1 |
+| ``"paper+cap"`` | as "paper", L capped at int(pi/(4 theta) - 1/2) | Dong et al. 2008 (QRL), IEEE T-SMC-B 38(5) |
+| ``"matched"`` | one phase-matched update to g' = g + kappa (1 - g), kappa = clip(0.01 (r + V(s')), 0, 1) | issue 6 probe; phase matching after Long 2001 |
+| ``"matched+shrink"`` | as "matched", and g' = g (1 - kappa), kappa = clip(-0.01 (r + V(s')), 0, 0.5) on negative evidence | Lemma 1's "amplify (or shrink)"; shrinking via the complement subspace |
+| ``"matched-soft"`` | as "matched" with kappa capped at 0.5, so no action is driven to probability exactly 1 | ours |
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+
+from .phase_matching import SignedTargetSchedule, TargetProbabilitySchedule, _match_to, _amplify_set_to, DEFAULT_MAX_ITERATIONS
+from .qirl import QiRL
+from .schedules import GroverCap, PaperSchedule
+
+
+class MatchedQiRL(QiRL):
+    """QiRL whose reinforcement takes the chosen action to a target probability (phase matching).
+
+    Args:
+        target_schedule: callable ``(reward, next_value, prob, k) -> target`` (float64 ``[B]``),
+            e.g. :class:`~qirl_torch.phase_matching.TargetProbabilitySchedule`.
+        shrink: also lower the chosen action's probability where the target is below it.
+        dtype: complex dtype of the table.
+
+    ``update``'s info reports ``iterations`` = 1 where the row changed (one matched update;
+    g < 1/4 rows may use extra Grover iterations inside it, see :func:`amplify_to`).
+    """
+
+    name = "qirl_matched"
+
+    def __init__(self, target_schedule=None, shrink: bool = False, dtype: torch.dtype = torch.complex64):
+        super().__init__(schedule=None, dtype=dtype)
+        self.target_schedule = target_schedule if target_schedule is not None else TargetProbabilitySchedule()
+        self.shrink = shrink
+
+    def __repr__(self) -> str:
+        return f"MatchedQiRL(target_schedule={self.target_schedule!r}, shrink={self.shrink}, dtype={self.dtype})"
+
+    def reinforce(self, rows, action, reward, next_value, prob, hp):
+        target = self.target_schedule(reward, next_value, prob, hp.k).to(torch.float64)
+        chosen = torch.nn.functional.one_hot(action, rows.shape[-1]).bool()
+        if self.shrink:
+            out = _match_to(rows, chosen, target, DEFAULT_MAX_ITERATIONS)
+        else:
+            out = _amplify_set_to(rows, chosen, target, DEFAULT_MAX_ITERATIONS)
+        return out, (out != rows).any(-1).to(torch.int64)
+
+
+CONFIGURATIONS = ("paper", "paper+cap", "matched", "matched+shrink", "matched-soft")
+
+#: The library's default configuration (the evidence is in docs/results-robustness.md).
+DEFAULT_CONFIGURATION = "matched"
+
+
+def make_qirl(name: str = DEFAULT_CONFIGURATION, dtype: torch.dtype = torch.complex64) -> QiRL:
+    """The algorithm object of a named configuration (see the module table)."""
+    if name == "paper":
+        return QiRL(PaperSchedule(), dtype=dtype)
+    if name == "paper+cap":
+        return QiRL(GroverCap(PaperSchedule()), dtype=dtype)
+    if name == "matched":
+        return MatchedQiRL(TargetProbabilitySchedule(kappa_max=1.0), dtype=dtype)
+    if name == "matched-soft":
+        return MatchedQiRL(TargetProbabilitySchedule(kappa_max=0.5), dtype=dtype)
+    if name == "matched+shrink":
+        return MatchedQiRL(SignedTargetSchedule(kappa_max=1.0, shrink_kappa_max=0.5), shrink=True, dtype=dtype)
+    raise ValueError(f"unknown QiRL configuration {name!r}; known: {CONFIGURATIONS}")
+
+
+def config_hyperparameters(name: str = DEFAULT_CONFIGURATION) -> dict:
+    """Per-learner hyperparameters a configuration fixes: k = 0.01 for all, phases pi for the paper's.
+
+    (The matched configurations choose their phases per update; phi1/phi2 are unused there.
+    Their schedules read the per-learner ``hp.k`` as the coefficient of the evidence r + V(s').)
+    """
+    if name not in CONFIGURATIONS:
+        raise ValueError(f"unknown QiRL configuration {name!r}; known: {CONFIGURATIONS}")
+    return dict(k=0.01, phi1=math.pi, phi2=math.pi)
