@@ -49,7 +49,9 @@ class MatchedQiRL(QiRL):
         return f"MatchedQiRL(target_schedule={self.target_schedule!r}, shrink={self.shrink}, dtype={self.dtype})"
 
     def reinforce(self, rows, action, reward, next_value, prob, hp):
-        target = self.target_schedule(reward, next_value, prob, hp.k).to(torch.float64)
+        # float32 probabilities can exceed 1 by an ulp; a target above 1 would be out of range.
+        prob = prob.to(torch.float64).clamp(0, 1)
+        target = self.target_schedule(reward, next_value, prob, hp.k).to(torch.float64).clamp(0, 1)
         chosen = torch.nn.functional.one_hot(action, rows.shape[-1]).bool()
         if self.shrink:
             out = _match_to(rows, chosen, target, DEFAULT_MAX_ITERATIONS)
