@@ -73,10 +73,16 @@ def amplification_scales(
     n00 = m00 - cos_w
     n11 = m11 - cos_w
     # ||N||_F^2 = |n00|^2 + |n11|^2 + 2 |1 - e1|^2 g b  (|M'_01| = |M'_10| = |1 - e1| sqrt(gb)).
-    sin_w = (0.5 * (n00.abs().square() + n11.abs().square() + 2 * k.abs().square() * g * b)).clamp_min(0).sqrt()
+    sin_w_sq = 0.5 * (n00.abs().square() + n11.abs().square() + 2 * k.abs().square() * g * b)
+    # sqrt with derivative 0 (not inf) at 0: sin_w = 0 at g = 0 or g = 1 when phi1 = phi2, and inf
+    # times the zero upstream gradient there would make the whole row's gradient NaN.
+    sin_w = torch.where(sin_w_sq > 0, torch.where(sin_w_sq > 0, sin_w_sq, 1.0).sqrt(), 0.0)
     w = torch.atan2(sin_w, cos_w)
     L = iterations.to(torch.float64)
-    ratio = torch.where(sin_w > 0, torch.sin(L * w) / torch.where(sin_w > 0, sin_w, 1.0), 0.0)
+    # sin(Lw)/sin(w); where sin w = 0 (w = 0 or pi: g = 0 or 1 with phi1 = phi2) its limit L cos(Lw)/cos(w).
+    ratio = torch.where(
+        sin_w > 0, torch.sin(L * w) / torch.where(sin_w > 0, sin_w, 1.0), L * torch.cos(L * w) / torch.cos(w)
+    )
     phase = torch.polar(torch.ones_like(L * phi1), L * (phi1 + phi2) / 2)  # e^{i L delta}
     cos_lw = torch.cos(L * w)
     f_g = phase * (cos_lw + ratio * (n00 + m01_bg))

@@ -561,3 +561,21 @@ def test_signed_schedule_with_amplify_to_moves_probabilities_both_ways():
     out = amplify_to(x, action, target, shrink=True)
     torch.testing.assert_close(prob(out, action), torch.tensor([0.25 + 0.6 * 0.75, 0.25 * 0.4, 0.25], dtype=torch.float64))
     assert torch.equal(out[2], x[2])
+
+
+def test_operator_scales_regular_at_g_zero_and_one():
+    """Regression for the fix in operator.amplification_scales: at g = 0 and g = 1 with phi1 = phi2
+    (sin w = 0) the factors equal their limits (Grover: f_g -> 2L+1 at g -> 0) and gradients of
+    amplify are finite, not NaN."""
+    from qirl_torch import amplification_scales
+
+    pi = torch.tensor(math.pi, dtype=torch.float64)
+    for steps in range(4):
+        for g, near in ((0.0, 1e-13), (1.0, 1 - 1e-13)):
+            g0, g1 = torch.tensor(g, dtype=torch.float64), torch.tensor(near, dtype=torch.float64)
+            exact = torch.stack(amplification_scales(g0, 1 - g0, torch.tensor(steps), pi, pi))
+            limit = torch.stack(amplification_scales(g1, 1 - g1, torch.tensor(steps), pi, pi))
+            torch.testing.assert_close(exact, limit, atol=1e-6, rtol=0)
+    x = torch.tensor([0, 0.6, 0.8j], dtype=C128, requires_grad=True)
+    amplify(x, torch.tensor(0), 2).real.sum().backward()
+    assert torch.isfinite(torch.view_as_real(x.grad)).all()
