@@ -15,7 +15,7 @@ from .tabular import (
     validate_mdp,
     value_iteration,
 )
-from .torchrl_env import TabularEnv
+from .torchrl_env import MaskedRandomPolicy, TabularEnv
 
 # Robot navigation (Sec. V): grid world, corridor robot, sensors, discretiser, rendering.
 from . import gym_registration as _gym_registration  # registers the qirl/... gymnasium ids
@@ -30,6 +30,7 @@ from .sensors import INFRARED, ULTRASONIC, RangeSensorModel, fuse_pair, range_ta
 __all__ = [
     "MARKOV58_GOAL",
     "MARKOV58_STARTS",
+    "MaskedRandomPolicy",
     "TabularEnv",
     "TabularMDP",
     "deterministic_successors",

@@ -18,7 +18,9 @@ The action spec's mask follows the current state (``Categorical.update_mask``), 
 ``env.rand_action`` samples valid actions only. A learner that sits in a terminal state (done,
 waiting for a reset) has no valid action: its row of the *spec* mask allows every action so that
 sampling the whole batch still works, while its ``"action_mask"`` observation is all False and
-stepping it raises. Stochastic transitions draw their uniforms from an env-local
+stepping it raises. Policies must read ``"action_mask"``: ``torchrl.envs.utils.RandomPolicy``
+clones the action spec when built and so never sees the mask updates; use
+:class:`MaskedRandomPolicy` for uniform random actions in a Collector. Stochastic transitions draw their uniforms from an env-local
 ``torch.Generator`` (seeded by ``seed`` / ``set_seed``).
 """
 
@@ -234,3 +236,30 @@ class TabularEnv(EnvBase):
             bad = int(starts[self.mdp.terminal[starts]][0])
             raise ValueError(f"start state {bad} is terminal")
         return starts.clone()
+
+
+class MaskedRandomPolicy:
+    """Uniform random valid actions: reads ``"action_mask"`` (bool ``[B, A]``), writes ``"action"``.
+
+    Args:
+        action_encoding: ``"index"`` (int64 ``[B]``) or ``"one_hot"`` (int64 ``[B, A]``), as the env's.
+        generator: a ``torch.Generator`` on the data's device (None: torch's global generator).
+
+    Rows without a valid action (learners in a terminal state) get action 0.
+    """
+
+    def __init__(self, action_encoding: str = "index", generator: torch.Generator | None = None):
+        if action_encoding not in _ENCODINGS:
+            raise ValueError(f"action_encoding must be one of {_ENCODINGS}, got {action_encoding!r}")
+        self.action_encoding = action_encoding
+        self.generator = generator
+
+    def __call__(self, tensordict: TensorDictBase) -> TensorDictBase:
+        mask = tensordict.get("action_mask")
+        weights = torch.where(mask.any(-1, keepdim=True), mask, torch.arange(mask.shape[-1], device=mask.device) == 0)
+        action = torch.multinomial(weights.reshape(-1, mask.shape[-1]).to(torch.float32), 1, generator=self.generator)
+        action = action.reshape(mask.shape[:-1])
+        if self.action_encoding == "one_hot":
+            action = torch.nn.functional.one_hot(action, mask.shape[-1]).to(torch.int64)
+        tensordict.set("action", action)
+        return tensordict

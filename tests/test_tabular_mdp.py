@@ -344,7 +344,9 @@ def test_value_iteration_against_brute_force():
             for a in range(3):
                 if not mdp.action_mask[s, a]:
                     assert Q[s, a] == -math.inf
-                elif not mdp.terminal[s]:
+                elif mdp.terminal[s]:
+                    assert Q[s, a] == 0.0  # nothing steps from a terminal state
+                else:
                     q = sum(float(mdp.probs[s, a, k]) * (float(mdp.reward[s, a, k]) + 0.8 * float(V[mdp.next_state[s, a, k]])) for k in range(2))
                     assert Q[s, a].item() == pytest.approx(q, abs=1e-9)
 

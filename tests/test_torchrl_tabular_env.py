@@ -5,11 +5,12 @@ from __future__ import annotations
 import gymnasium as gym
 import pytest
 import torch
+from scipy import stats
 from torchrl.envs.utils import check_env_specs, step_mdp
 
 from qirl_envs.markov58 import MARKOV58_GOAL, MARKOV58_STARTS, load_markov58
 from qirl_envs.tabular import mdp_from_edges, mdp_from_gymnasium
-from qirl_envs.torchrl_env import TabularEnv
+from qirl_envs.torchrl_env import MaskedRandomPolicy, TabularEnv
 
 
 @pytest.fixture(scope="module")
@@ -209,3 +210,29 @@ def test_env_exposes_the_mdp(chain):
     env = TabularEnv(chain, 2, 0)
     assert env.mdp.next_state.shape == (58, 4, 1) and torch.equal(env.mdp.next_state, chain.next_state)
     assert torch.equal(env.start_states, torch.zeros(2, dtype=torch.int64))
+
+
+@pytest.mark.filterwarnings("ignore:Creating .* which inherits from WeightUpdaterBase is deprecated")
+@pytest.mark.parametrize("action_encoding", ["index", "one_hot"])
+def test_masked_random_policy_in_a_collector(chain, action_encoding):
+    from torchrl.collectors import Collector
+
+    env = TabularEnv(chain, 8, starts4(8), max_episode_steps=50, action_encoding=action_encoding, seed=0)
+    policy = MaskedRandomPolicy(action_encoding, generator=torch.Generator().manual_seed(0))
+    collector = Collector(env, policy, frames_per_batch=400, total_frames=800, auto_register_policy_transforms=False)
+    counts = torch.zeros(58, 4)
+    for batch in collector:
+        assert batch.batch_size == (8, 50)
+        obs, act = batch["observation"].flatten(), to_index(batch["action"], action_encoding).flatten()
+        assert chain.action_mask[obs, act].all()
+        counts.index_put_((obs, act), torch.ones_like(obs, dtype=torch.float32), accumulate=True)
+    collector.shutdown()
+    # uniform over A(s): chi-square over the (state, action) counts of well-visited states
+    n_s = chain.action_mask.sum(-1)
+    visits = counts.sum(-1)
+    well = (visits >= 10 * n_s) & (n_s > 1)
+    assert well.sum() >= 5
+    observed = counts[well][chain.action_mask[well]]
+    expected = (visits / n_s)[well].repeat_interleave(n_s[well])
+    test = stats.chisquare(observed.numpy(), expected.numpy(), ddof=0)
+    assert test.pvalue > 1e-3, test
