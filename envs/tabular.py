@@ -321,7 +321,10 @@ def _terminal_mask(terminal, S: int) -> torch.Tensor:
         if tuple(terminal.shape) != (S,):
             raise ValueError(f"terminal as a bool mask must have shape ({S},), got {tuple(terminal.shape)}")
         return terminal.cpu().clone()
-    idx = [int(t) for t in (terminal.tolist() if isinstance(terminal, torch.Tensor) else terminal)]
+    items = terminal.tolist() if isinstance(terminal, torch.Tensor) else list(terminal)
+    if items and all(isinstance(t, bool) for t in items):
+        raise TypeError(f"terminal must be state indices or a bool tensor [{S}], got a list of bools")
+    idx = [int(t) for t in items]
     mask = torch.zeros(S, dtype=torch.bool)
     for t in idx:
         if not 0 <= t < S:

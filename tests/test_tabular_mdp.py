@@ -193,6 +193,8 @@ def test_mdp_from_edges_argument_errors():
         mdp_from_edges(2, [(0, 0, 1)], terminal=[1], rewards=[1, 2])
     with pytest.raises(TypeError, match=r"edge 0 must hold integers.*0.5"):
         mdp_from_edges(2, [(0, 0, 0.5)], terminal=[1], rewards=[1])
+    with pytest.raises(TypeError, match=r"terminal must be state indices or a bool tensor \[2\], got a list of bools"):
+        mdp_from_edges(2, [(0, 0, 1)], terminal=[False, True], rewards=[1])
     with pytest.raises(ValueError, match=r"terminal state 9 outside \[0, 2\)"):
         mdp_from_edges(2, [(0, 0, 1)], terminal=[9], rewards=[1])
     with pytest.raises(ValueError, match=r"state 1 is not terminal but has no valid action"):
