@@ -184,12 +184,18 @@ class GridWorld:
         start: torch.Tensor | None = None,
         goal: torch.Tensor | None = None,
         map_id: torch.Tensor | None = None,
+        prev_obs: torch.Tensor | None = None,
     ) -> tuple[GridState, torch.Tensor]:
         """New episodes for the robots in ``mask`` (bool [B]; all when None) -> ``(state, obs)``.
 
         Starts are uniform over free configuration-space cells; goals are the first of 16 uniform
         free candidates at least ``min_goal_distance`` from the start (else the farthest). ``start``,
         ``goal`` int64 [B, 2] and ``map_id`` int64 [B] override the sampling (checked).
+
+        A partial reset (``state`` and ``mask`` given) samples and writes only the masked robots.
+        ``prev_obs`` (float32 ``[B, obs_dim]``, the observation of ``state``) lets it observe only
+        them too: the other rows are copied from ``prev_obs`` (observations are a pure function
+        of the state, so the result is the same; the TorchRL env passes its last observation).
         """
         B, dev = int(batch_size), self.device
         if map_id is None:
@@ -197,22 +203,33 @@ class GridWorld:
         else:
             map_id = self._check_index(map_id, "map_id", (B,), self.num_maps)
         u = torch.rand(B, 17, generator=generator, device=dev, dtype=torch.float64)
+        # A partial reset samples only the robots being reset (the uniforms of all B are still
+        # drawn, so the generator advances exactly as in a full reset and results are unchanged).
+        rows = mask.reshape(-1).nonzero().squeeze(1) if state is not None and mask is not None else None
+        pick_rows = (lambda x: x) if rows is None else (lambda x: x[rows])  # noqa: E731
+        m = pick_rows(map_id)
         if start is None:
-            start = self._sample_free(map_id, u[:, 0])
+            start = self._sample_free(m, pick_rows(u[:, 0]))
         else:
-            start = self._check_cells(start, "start", B, map_id)
+            start = pick_rows(self._check_cells(start, "start", B, map_id))
         if goal is None:
-            cand = self._sample_free(map_id[:, None].expand(B, 16), u[:, 1:])  # [B, 16, 2]
+            n = m.shape[0]
+            cand = self._sample_free(m[:, None].expand(n, 16), pick_rows(u[:, 1:]))  # [n, 16, 2]
             dist = (cand - start[:, None]).to(torch.float64).norm(dim=-1)
             ok = dist >= self.params.min_goal_distance
             pick = torch.where(ok.any(1), ok.to(torch.int64).argmax(1), dist.argmax(1))
-            goal = cand[torch.arange(B, device=dev), pick]
+            goal = cand[torch.arange(n, device=dev), pick]
         else:
-            goal = self._check_cells(goal, "goal", B, map_id, free=False)
-        new = GridState(start, goal, map_id, torch.zeros(B, dtype=torch.int64, device=dev))
-        if state is not None and mask is not None:
-            new = state.where(mask, new)
-        return new, self.observe(new)
+            goal = pick_rows(self._check_cells(goal, "goal", B, map_id, free=False))
+        if rows is None:
+            new = GridState(start, goal, map_id, torch.zeros(B, dtype=torch.int64, device=dev))
+        else:
+            new = GridState(state.xy.index_put((rows,), start), state.goal.index_put((rows,), goal),
+                            state.map_id.index_put((rows,), m), state.t.index_put((rows,), torch.zeros_like(rows)))
+        if rows is None or prev_obs is None:
+            return new, self.observe(new)
+        sub = GridState(new.xy[rows], new.goal[rows], new.map_id[rows], new.t[rows])
+        return new, prev_obs.index_put((rows,), self.observe(sub))
 
     def step(self, state: GridState, action: torch.Tensor):
         """One move for every robot (int64 ``action`` [B] in 0..7). No checks (hot path).

@@ -111,6 +111,11 @@ class GridNavEnv(_NavTorchEnv):
         params = GridParams(**overrides) if params is None else params
         super().__init__(GridWorld(maps, params, device), batch_size, seed)
 
+    def _core_reset(self, B, mask):
+        # Partial resets observe only the masked robots; the others keep their last observation.
+        prev = self._last_obs if mask is not None else None
+        return self.core.reset(B, self.generator, state=self.state, mask=mask, prev_obs=prev)
+
 
 class CorridorEnv(_NavTorchEnv):
     """The Sec. V-B office corridor robot as a batched TorchRL env (sensor noise from ``seed``)."""
