@@ -1,0 +1,134 @@
+"""QiRL vs TD(0) vs Q-learning on the 58-state chain (Dong et al. 2012, Sec. IV-B, Figs. 3-4).
+
+Every method trains all its learners in ONE batched run: learning rates x start states x seeds.
+Prints a table (episode at which the greedy path settles on the shortest path, fraction settled)
+and saves a plot: steps per episode vs episode from each start (Fig. 3 analogue) and the fraction
+of learners whose greedy path is the shortest vs the learning rate (Fig. 4 analogue).
+
+    python examples/markov58.py --quick          # about a few minutes on 2 CPU cores
+    python examples/markov58.py                  # the paper's scale: 12 rates x 4 starts x 100 seeds
+
+Definitions (greedy path, settled, ...) are in qirl_torch/evaluation.py; results and their reading
+are in docs/results-markov58.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+
+from qirl_envs import MARKOV58_STARTS, load_markov58  # noqa: E402
+from qirl_torch import Hyperparameters, QLearning, TDControl  # noqa: E402
+from qirl_torch.configs import make_qirl  # noqa: E402
+from qirl_torch.study import run_study  # noqa: E402
+
+START_NAMES = {s: f"S{s + 1}" for s in MARKOV58_STARTS}
+
+
+def parse_args():
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--quick", action="store_true", help="3 learning rates x 4 starts x 10 seeds, 600 episodes")
+    p.add_argument("--episodes", type=int, default=None, help="episodes per learner (default 3000; quick 600)")
+    p.add_argument("--seeds", type=int, default=None, help="seeds per setting (default 100; quick 10)")
+    p.add_argument("--methods", default="qirl-paper,qirl-matched,td,q", help="comma-separated subset")
+    p.add_argument("--out", default="outputs/markov58", help="folder for the PNG and JSON")
+    p.add_argument("--threads", type=int, default=max(1, torch.get_num_threads()))
+    return p.parse_args()
+
+
+def make_algorithm(name, mdp):
+    if name == "qirl-paper":
+        return make_qirl("paper")
+    if name == "qirl-matched":
+        return make_qirl("matched")
+    if name == "td":
+        return TDControl(mdp, "epsilon_greedy")
+    if name == "q":
+        return QLearning(mdp.action_mask, "epsilon_greedy")
+    raise ValueError(f"unknown method {name!r}")
+
+
+def main():
+    args = parse_args()
+    torch.set_num_threads(args.threads)
+    episodes = args.episodes or (600 if args.quick else 3000)
+    seeds = args.seeds or (10 if args.quick else 100)
+    etas = [0.01, 0.05, 0.12] if args.quick else [round(0.01 * i, 2) for i in range(1, 13)]
+    methods = args.methods.split(",")
+    os.makedirs(args.out, exist_ok=True)
+
+    mdp = load_markov58()
+    # One batch per method: eta x start x seed (last axis fastest). gamma = 0.99, V = 0 (paper).
+    hp = Hyperparameters.grid(eta=etas, start_state=list(MARKOV58_STARTS), seed=range(seeds),
+                              gamma=[0.99], k=[0.01], epsilon=[0.1])
+    shape = (len(etas), len(MARKOV58_STARTS), seeds)
+    print(f"{hp.batch_size} learners per method, {episodes} episodes each")
+
+    results = {}
+    for name in methods:
+        res = run_study(mdp, make_algorithm(name, mdp), hp, episodes, max_episode_steps=1000, eval_every=100)
+        results[name] = res
+        print(f"  {name:13s} {res.seconds:7.1f} s, {res.total_steps} lockstep steps")
+
+    # ---- table -------------------------------------------------------------------------------
+    summary = {}
+    print("\nfraction of learners whose greedy path is the shortest after training "
+          "(and median episode at which it settled, among those that did)")
+    header = "method         " + "".join(f"{START_NAMES[s]:>16s}" for s in MARKOV58_STARTS)
+    for e_i, eta in enumerate(etas):
+        print(f"\neta = {eta}\n{header}")
+        for name, res in results.items():
+            optimal = res.final_optimal.reshape(shape)[e_i]
+            settled = res.settled_episode.reshape(shape)[e_i]
+            cells = []
+            for s_i, s in enumerate(MARKOV58_STARTS):
+                ok = settled[s_i] >= 0
+                med = int(settled[s_i][ok].median()) if ok.any() else -1
+                frac = float(optimal[s_i].float().mean())
+                cells.append(f"{frac:6.2f} (ep {med:5d})" if med >= 0 else f"{frac:6.2f} (never)")
+                summary.setdefault(name, {}).setdefault(str(eta), {})[START_NAMES[s]] = {
+                    "fraction_optimal": frac, "median_settle_episode": med,
+                    "fraction_settled": float(ok.float().mean()),
+                    "mean_steps_last_100": float(res.steps.reshape(*shape, -1)[e_i, s_i, :, -100:].float().mean())}
+            print(f"{name:15s}" + "".join(f"{c:>16s}" for c in cells))
+
+    # ---- plot --------------------------------------------------------------------------------
+    fig, axes = plt.subplots(1, len(MARKOV58_STARTS) + 1, figsize=(5 * (len(MARKOV58_STARTS) + 1), 4))
+    window = max(1, episodes // 60)
+    kernel = np.ones(window) / window
+    for s_i, s in enumerate(MARKOV58_STARTS):
+        ax = axes[s_i]
+        for name, res in results.items():
+            curve = res.steps.reshape(*shape, -1)[0, s_i].float().mean(0).numpy()  # smallest eta
+            ax.plot(np.convolve(curve, kernel, mode="valid"), label=name)
+        short = int(results[methods[0]].shortest.reshape(shape)[0, s_i, 0])
+        ax.axhline(short, color="k", ls=":", lw=1, label=f"shortest = {short}")
+        ax.set(title=f"from {START_NAMES[s]} (eta = {etas[0]})", xlabel="episode", ylabel="steps per episode",
+               yscale="log")
+        ax.legend(fontsize=7)
+    ax = axes[-1]
+    for name, res in results.items():
+        frac = res.final_optimal.reshape(shape)[:, 0].float().mean(-1).numpy()  # from S1 (Fig. 4)
+        ax.plot(etas, frac, marker="o", label=name)
+    ax.set(title=f"from S1 after {episodes} episodes", xlabel="learning rate eta",
+           ylabel="fraction with shortest greedy path", ylim=(-0.05, 1.05))
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    png = os.path.join(args.out, "markov58.png")
+    fig.savefig(png, dpi=110)
+    with open(os.path.join(args.out, "markov58.json"), "w") as fh:
+        json.dump({"episodes": episodes, "seeds": seeds, "etas": etas, "summary": summary,
+                   "seconds": {n: r.seconds for n, r in results.items()}}, fh, indent=1)
+    print(f"\nsaved {png} and markov58.json")
+
+
+if __name__ == "__main__":
+    main()

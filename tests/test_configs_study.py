@@ -1,0 +1,112 @@
+"""Named configurations, the evaluation helpers and the batched study."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from conftest import small_chain
+from qirl_envs import deterministic_successors, greedy_policy, load_markov58, shortest_path_lengths, value_iteration
+from qirl_torch import Hyperparameters, TabularLearner, probabilities
+from qirl_torch.configs import CONFIGURATIONS, MatchedQiRL, config_hyperparameters, make_qirl
+from qirl_torch.evaluation import SettleTracker, greedy_path_lengths, iqm, iqm_ci, proportion_ci
+from qirl_torch.phase_matching import amplify_to
+from qirl_torch.study import run_study
+
+
+def test_every_configuration_builds_and_runs():
+    mdp = small_chain()
+    for name in CONFIGURATIONS:
+        hp = Hyperparameters.create(3, seed=torch.arange(3), **config_hyperparameters(name))
+        res = TabularLearner(mdp, make_qirl(name), hp, 5, 30).run()
+        assert torch.isfinite(torch.view_as_real(res.tables["amplitudes"])).all()
+        norms = probabilities(res.tables["amplitudes"]).sum(-1)[:, :-1]
+        torch.testing.assert_close(norms, torch.ones_like(norms), atol=1e-5, rtol=0)
+    with pytest.raises(ValueError, match="unknown QiRL configuration 'nope'"):
+        make_qirl("nope")
+
+
+def test_matched_update_hits_the_target_probability():
+    """One MatchedQiRL update of a row equals amplify_to with g + kappa (1 - g)."""
+    algo = make_qirl("matched", dtype=torch.complex128)
+    mask = torch.ones(1, 3, dtype=torch.bool)
+    tables = algo.init_tables(mask, 1, torch.float64)
+    tables["values"][0, 0] = 0.0
+    hp = Hyperparameters.create(1, eta=0.5, k=0.01)
+    before = tables["amplitudes"][0, 0].clone()
+    # r = 40 at a self-loop: V(s) becomes 20 after TD, evidence r + V(s') = 60, kappa = 0.6
+    info = algo.update(tables, hp, torch.tensor([0]), torch.tensor([1]), torch.tensor([40.0], dtype=torch.float64),
+                       torch.tensor([0]), torch.tensor([False]))
+    g = 1 / 3
+    expected = amplify_to(before, torch.tensor(1), g + 0.6 * (1 - g))
+    torch.testing.assert_close(tables["amplitudes"][0, 0], expected)
+    assert abs(float(probabilities(tables["amplitudes"][0, 0])[1]) - (g + 0.6 * (1 - g))) < 1e-12
+    assert info["iterations"].tolist() == [1]
+
+
+def test_matched_target_never_exceeds_one_in_float32():
+    algo = make_qirl("matched")  # complex64 table: probabilities may exceed 1 by an ulp
+    row = torch.tensor([[1e-4, 0.99999995, 1e-4, 0]], dtype=torch.complex64)
+    row = row / row.abs().square().sum().sqrt()
+    hp = Hyperparameters.create(1)
+    out, _ = algo.reinforce(row, torch.tensor([1]), torch.tensor([-1.0]), torch.tensor([80.0]),
+                            torch.tensor([1.0000001]), hp)
+    assert torch.isfinite(torch.view_as_real(out)).all()
+
+
+def test_greedy_path_lengths_against_plain_walk():
+    mdp = load_markov58()
+    succ = deterministic_successors(mdp)
+    g = torch.Generator().manual_seed(0)
+    weights = mdp.action_mask.float() + 1e-12  # the action-less goal row picks any action (unused)
+    greedy = torch.stack([torch.multinomial(weights, 1, generator=g).squeeze(-1) for _ in range(30)])
+    starts = torch.randint(0, 58, (30,), generator=g)
+    starts = torch.where(starts == 37, 0, starts)
+    lengths = greedy_path_lengths(succ, mdp.terminal, greedy, starts, 60)
+    for b in range(30):
+        s, n, found = int(starts[b]), 0, -1
+        for n in range(1, 61):
+            s = int(succ[s, greedy[b, s]])
+            if bool(mdp.terminal[s]):
+                found = n
+                break
+        assert int(lengths[b]) == found
+    # the value-iteration policy is optimal from every start
+    _, Q = value_iteration(mdp, 0.99)
+    starts = torch.tensor([0, 14, 18, 23])
+    opt = greedy_path_lengths(succ, mdp.terminal, greedy_policy(Q).expand(4, -1), starts, 60)
+    assert torch.equal(opt, shortest_path_lengths(mdp, starts.tolist()))
+
+
+def test_settle_tracker():
+    t = SettleTracker.create(3)
+    for episode, optimal in [(0, [1, 0, 1]), (5, [1, 1, 0]), (9, [1, 1, 1])]:
+        t.update(torch.tensor([episode] * 3), torch.tensor(optimal, dtype=torch.bool))
+    assert t.settled_episode.tolist() == [0, 5, 9]
+    t.update(torch.tensor([12] * 3), torch.tensor([False, True, True]))
+    assert t.settled_episode.tolist() == [-1, 5, 9]
+
+
+def test_iqm_and_cis():
+    x = np.arange(100, dtype=float)
+    assert iqm(x) == pytest.approx(np.mean(x[25:75]))
+    point, lo, hi = iqm_ci(x, seed=1)
+    assert lo < point < hi
+    # stratified: two tasks pooled
+    p2, lo2, hi2 = iqm_ci([x[:50], x[50:]], seed=1)
+    assert p2 == pytest.approx(point) and lo2 < p2 < hi2
+    p, lo, hi = proportion_ci(30, 100)
+    assert p == 0.3 and lo < 0.3 < hi and 0.2 < lo and hi < 0.41
+
+
+def test_td_study_learns_the_shortest_paths_on_the_chain():
+    """TD(0) with epsilon-greedy lookahead at eta = 0.1 settles on the shortest path from each start."""
+    mdp = load_markov58()
+    from qirl_torch import TDControl
+
+    hp = Hyperparameters.grid(eta=[0.1], start_state=[0, 14, 18, 23], seed=range(3))
+    res = run_study(mdp, TDControl(mdp), hp, 150, max_episode_steps=500, eval_every=100)
+    assert res.final_optimal.all(), res.final_length
+    assert (res.settled_episode >= 0).all()
+    assert torch.equal(res.shortest, torch.tensor([15, 15, 15, 8, 8, 8, 9, 9, 9, 11, 11, 11]))
