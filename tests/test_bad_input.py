@@ -80,7 +80,7 @@ def test_normalisation_tolerance_is_stated_and_enforced():
 
 
 @settings(max_examples=60, deadline=None)
-@given(eta=st.floats(-1, 2, allow_nan=True), gamma=st.floats(-1, 2), phi=st.floats(-1, 4), eps=st.floats(-1, 2),
+@given(eta=st.one_of(st.floats(-1, 2), st.just(float("nan"))), gamma=st.floats(-1, 2), phi=st.floats(-1, 4), eps=st.floats(-1, 2),
        temp=st.floats(-1, 5))
 def test_hyperparameters_validate(eta, gamma, phi, eps, temp):
     ok = (0 < eta <= 1) and (0 <= gamma <= 1) and (-1e-12 <= phi <= math.pi + 1e-12) and (0 <= eps <= 1) and temp > 0
