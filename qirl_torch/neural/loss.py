@@ -1,0 +1,284 @@
+r"""Neural QiRL as a TorchRL ``LossModule``: TD(0) for V and amplitude amplification as a fidelity target.
+
+For a transition (s, a, r, s', terminated) the tabular QiRL update (Sec. III-B) is
+
+    V(s) <- V(s) + eta (r + gamma V(s') - V(s))                                         (eq. 13)
+    |qa(s)> <- Q^L |qa(s)>,   L = F(r, V(s'))                                     (eqs. 8-12)
+
+With a network, neither can be assigned; each becomes a regression target.
+
+* Value: ``loss_value = mean( (V_w(s) - y)^2 ) / 2``, y = r + gamma (1 - terminated) V_w'(s')
+  computed by TorchRL's ``TD0Estimator`` (w' = w, or a target network's parameters with
+  ``delay_value=True``, updated by the user with ``torchrl.objectives.SoftUpdate``/``HardUpdate``).
+  The gradient step on this loss is eq. (13) with the optimiser's learning rate as eta.
+* Amplitudes: the target row is the amplification of the network's own *detached* amplitudes
+  for the chosen action,
+
+      |t(s)> = amplify( sg[alpha_theta(s)], a, e ),                                          (N2)
+
+  and ``loss_amplitude = mean( 1 - |<t(s)|alpha_theta(s)>|^2 )`` (infidelity). The infidelity is
+  invariant under a global phase of either vector (which no measurement sees, eq. 7) and is 0 iff
+  alpha_theta(s) = t(s) up to that phase, so its gradient moves the network's row toward the
+  amplified row exactly as far as a table update would move it, and no further (as the
+  quantum-inspired update, not a softmax score-function step).
+
+  The evidence e is ``r + (1 - terminated) V(s')`` (``evidence="paper"``: the paper's
+  F(r, V(s')), Sec. III-B) or the TD error ``r + gamma (1 - terminated) V(s') - V(s)``
+  (``evidence="advantage"``, a baseline-corrected variant). Two amplification rules:
+
+  - ``rule="grover"``: L = ceil(k e) (:class:`qirl_torch.PaperSchedule`), optionally capped at the
+    Grover optimum (``grover_cap``), and t = Q(phi1, phi2)^L applied about the pre-update row
+    (``qirl_torch.operator._amplify``, eq. 12);
+  - ``rule="target_prob"`` (default): the chosen action's probability g goes to
+    g + kappa (1 - g), kappa = clip(k e, 0, kappa_max) by phase matching
+    (:func:`qirl_torch.amplify_to`); with ``shrink=True`` negative evidence shrinks it to
+    g (1 - kappa'), kappa' = clip(-k e, 0, kappa_max) (:class:`qirl_torch.SignedTargetSchedule`).
+
+  Rows with nothing to amplify have t = sg[alpha] and contribute zero gradient.
+
+Keys (``set_keys``): ``observation``, ``action``, ``action_mask`` (None: no mask), and under
+``"next"``: ``reward``, ``done``, ``terminated``; written by the estimator: ``value``
+(``"state_value"``), ``advantage``, ``value_target``; ``mask`` (``("collector", "mask")``,
+padding, optional). Batches are ``[*B, T]`` (collector layout) or flat ``[N]`` (replay-buffer
+samples: TD(0) needs no time order).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+from tensordict import NestedKey, TensorDict, TensorDictBase
+from torchrl.objectives import LossModule
+from torchrl.objectives.utils import ValueEstimators
+
+from ..operator import _amplify
+from ..phase_matching import DEFAULT_MAX_ITERATIONS, _amplify_set_to, _match_to
+from ..schedules import GroverCap, MaxClamp, PaperSchedule
+from .actor import AmplitudeActor
+
+__all__ = ["NeuralQiRLLoss", "amplification_target", "infidelity"]
+
+_RULES = ("target_prob", "grover")
+_EVIDENCE = ("paper", "advantage")
+
+
+def amplification_target(amplitudes: torch.Tensor, action: torch.Tensor, evidence: torch.Tensor, *,
+                         rule: str = "target_prob", k: float = 0.01, kappa_max: float = 0.9, shrink: bool = False,
+                         phi1: float = math.pi, phi2: float = math.pi, grover_cap: bool = True,
+                         max_iterations: int | None = None) -> torch.Tensor:
+    r"""The amplified row |t> of eq. (N2), complex ``[..., A]`` of the input dtype. No input checks.
+
+    ``amplitudes`` complex ``[..., A]`` normalised; ``action`` int64 ``[...]``; ``evidence`` real
+    ``[...]`` (r + V(s') or the TD error). ``rule="grover"``: Q(phi1, phi2)^L, L = ceil(k e)
+    clamped at 0 (and at the Grover optimum int(pi/(4 theta) - 1/2) if ``grover_cap``, and at
+    ``max_iterations``). ``rule="target_prob"``: phase-matched amplification to
+    g + clip(k e, 0, kappa_max) (1 - g), or with ``shrink`` for e < 0 to g (1 - clip(-k e, 0, kappa_max)).
+    Differentiable in ``amplitudes`` (the loss detaches them; gradcheck-tested).
+    """
+    probs = amplitudes.real.square() + amplitudes.imag.square()
+    g = (probs.gather(-1, action.unsqueeze(-1)).squeeze(-1) / probs.sum(-1)).to(torch.float64)
+    e = evidence.to(torch.float64)
+    if rule == "grover":
+        sched = PaperSchedule()
+        if grover_cap:
+            sched = GroverCap(sched)
+        if max_iterations is not None:
+            sched = MaxClamp(sched, max_iterations)
+        L = sched(e, torch.zeros_like(e), g.detach(), torch.as_tensor(k, dtype=torch.float64))
+        return _amplify(amplitudes, action, L, phi1, phi2)
+    if rule != "target_prob":
+        raise ValueError(f"rule must be one of {_RULES}, got {rule!r}")
+    cap = DEFAULT_MAX_ITERATIONS if max_iterations is None else max_iterations
+    kappa = (k * e).clamp(0, kappa_max)
+    chosen = torch.nn.functional.one_hot(action, amplitudes.shape[-1]).bool()
+    if not shrink:
+        return _amplify_set_to(amplitudes, chosen, (g + kappa * (1 - g)).detach(), cap)
+    down = (-k * e).clamp(0, kappa_max)
+    t = torch.where(e >= 0, g + kappa * (1 - g), g * (1 - down)).clamp(0, 1)
+    return _match_to(amplitudes, chosen, t.detach(), cap)
+
+
+def infidelity(target: torch.Tensor, amplitudes: torch.Tensor) -> torch.Tensor:
+    """1 - |<target|amplitudes>|^2 per row: real ``[...]`` from two complex ``[..., A]`` unit rows."""
+    overlap = (target.conj() * amplitudes).sum(-1)
+    return 1 - (overlap.real.square() + overlap.imag.square())
+
+
+class NeuralQiRLLoss(LossModule):
+    """``loss_value`` (TD(0) via ``TD0Estimator``) and ``loss_amplitude`` (infidelity to eq. N2).
+
+    Args:
+        actor_network: the :class:`AmplitudeActor` (its network is trained; its keys are reused).
+        value_network: a TorchRL ``ValueOperator`` (e.g. :func:`qirl_torch.neural.value_operator`).
+        gamma: discount (paper: 0.99).
+        rule: ``"target_prob"`` (default) or ``"grover"`` (see the module docstring).
+        evidence: ``"advantage"`` (default) or ``"paper"``.
+        k: evidence scale (paper: 0.01). kappa_max: largest fraction of the remaining probability
+            one target moves (< 1 keeps every action alive). shrink: use negative evidence too.
+        phi1, phi2, grover_cap, max_iterations: for ``rule="grover"`` (and the cap for both).
+        delay_value: keep target parameters for V(s') (update them with ``SoftUpdate``/``HardUpdate``).
+        value_coef: weight of ``loss_value`` in :meth:`total` (the sum the optimiser minimises).
+        check_inputs: validate observations and actions of every batch (a host sync).
+
+    ``forward(batch)`` returns a TensorDict with ``loss_value``, ``loss_amplitude`` and, detached,
+    ``td_error`` (mean), ``chosen_prob`` (mean g before the step), ``target_prob`` (mean |t_a|^2),
+    ``fidelity`` (mean |<t|alpha>|^2). Minimise ``loss_value + loss_amplitude`` (or :meth:`total`).
+    """
+
+    @dataclass
+    class _AcceptedKeys:
+        """Keys of the batch; reward/done/terminated are read under ``"next"``."""
+
+        observation: NestedKey = "observation"
+        action: NestedKey = "action"
+        action_mask: NestedKey | None = None
+        reward: NestedKey = "reward"
+        done: NestedKey = "done"
+        terminated: NestedKey = "terminated"
+        value: NestedKey = "state_value"
+        advantage: NestedKey = "advantage"
+        value_target: NestedKey = "value_target"
+        mask: NestedKey = ("collector", "mask")
+
+    default_keys = _AcceptedKeys
+    tensor_keys: _AcceptedKeys
+    default_value_estimator = ValueEstimators.TD0
+
+    def __init__(self, actor_network: AmplitudeActor, value_network, *, gamma: float = 0.99, rule: str = "target_prob",
+                 evidence: str = "advantage", k: float = 0.01, kappa_max: float = 0.9, shrink: bool = False,
+                 phi1: float = math.pi, phi2: float = math.pi, grover_cap: bool = True, max_iterations: int | None = None,
+                 delay_value: bool = False, value_coef: float = 1.0, check_inputs: bool = True):
+        super().__init__()
+        if not isinstance(actor_network, AmplitudeActor):
+            raise TypeError(f"actor_network must be an AmplitudeActor, got {type(actor_network).__name__}")
+        if rule not in _RULES:
+            raise ValueError(f"rule must be one of {_RULES}, got {rule!r}")
+        if evidence not in _EVIDENCE:
+            raise ValueError(f"evidence must be one of {_EVIDENCE}, got {evidence!r}")
+        if not 0 <= gamma <= 1:
+            raise ValueError(f"gamma must be in [0, 1], got {gamma}")
+        if not k >= 0 or not 0 <= kappa_max <= 1:
+            raise ValueError(f"need k >= 0 and kappa_max in [0, 1], got k={k}, kappa_max={kappa_max}")
+        if not (0 <= phi1 <= math.pi and 0 <= phi2 <= math.pi):
+            raise ValueError(f"phi1, phi2 must be in [0, pi], got {phi1}, {phi2}")
+        self.actor_network = actor_network
+        self.amplitude_network = actor_network.network
+        self.delay_value = bool(delay_value)
+        self.convert_to_functional(value_network, "value_network", create_target_params=self.delay_value)
+        self.gamma, self.rule, self.evidence, self.k, self.kappa_max = float(gamma), rule, evidence, float(k), float(kappa_max)
+        self.shrink, self.phi1, self.phi2 = bool(shrink), float(phi1), float(phi2)
+        self.grover_cap, self.max_iterations = bool(grover_cap), max_iterations
+        self.value_coef, self.check_inputs = float(value_coef), bool(check_inputs)
+        self.set_keys(observation=actor_network.in_keys[0], action=actor_network._out[0],
+                      action_mask=actor_network.mask_key, value=value_network.out_keys[0])
+
+    # -- value estimator ---------------------------------------------------------------------------
+    def make_value_estimator(self, value_type: ValueEstimators = None, **hyperparams):
+        """TD(0) only (eq. 13), through TorchRL's ``TD0Estimator``."""
+        from torchrl.objectives.value import TD0Estimator
+
+        value_type = self.default_value_estimator if value_type is None else value_type
+        if value_type != ValueEstimators.TD0:
+            raise NotImplementedError(f"{type(self).__name__} supports the TD0 value estimator only, got {value_type}")
+        self.value_type = value_type
+        hyperparams.setdefault("gamma", self.gamma)
+        est = TD0Estimator(value_network=self.value_network, **hyperparams)
+        k = self.tensor_keys
+        est.set_keys(advantage=k.advantage, value_target=k.value_target, value=k.value, reward=k.reward,
+                     done=k.done, terminated=k.terminated)
+        self._value_estimator = est
+        return self
+
+    def _forward_value_estimator_keys(self, **kwargs) -> None:
+        if getattr(self, "_value_estimator", None) is not None:
+            k = self.tensor_keys
+            self._value_estimator.set_keys(advantage=k.advantage, value_target=k.value_target, value=k.value,
+                                           reward=k.reward, done=k.done, terminated=k.terminated)
+
+    @property
+    def in_keys(self):
+        k = self.tensor_keys
+        keys = [k.observation, k.action, ("next", k.observation), ("next", k.reward), ("next", k.done),
+                ("next", k.terminated)]
+        return keys + ([k.action_mask] if k.action_mask is not None else [])
+
+    # -- checks ------------------------------------------------------------------------------------
+    def _read(self, td: TensorDictBase):
+        k = self.tensor_keys
+        for key in (k.observation, k.action, ("next", k.observation), ("next", k.reward), ("next", k.terminated)):
+            if td.get(key, None) is None:
+                raise KeyError(f"the batch has no entry {key!r}; keys present: {sorted(map(str, td.keys(True, True)))}")
+        if td.ndim < 1:
+            raise ValueError("the batch must have at least one dimension ([*B, T] or [N]), got batch_size []")
+        action = td.get(k.action)
+        A = self.amplitude_network.num_actions
+        if action.is_floating_point() or action.is_complex() or action.dtype == torch.bool:
+            raise TypeError(f"action must be an integer tensor, got dtype {action.dtype}")
+        if action.ndim == td.ndim + 1:
+            action = action.argmax(-1)
+        if tuple(action.shape) != tuple(td.batch_size):
+            raise ValueError(f"action must have shape {tuple(td.batch_size)}, got {tuple(action.shape)}")
+        action = action.to(torch.int64)
+        if self.check_inputs:
+            from .networks import _check_obs
+
+            _check_obs(td.get(k.observation), self.amplitude_network.obs_dim, "NeuralQiRLLoss")
+            _check_obs(td.get(("next", k.observation)), self.amplitude_network.obs_dim, "NeuralQiRLLoss (next)")
+            if action.numel() and (int(action.min()) < 0 or int(action.max()) >= A):
+                bad = int(action.min()) if int(action.min()) < 0 else int(action.max())
+                raise ValueError(f"action {bad} lies outside [0, {A})")
+        return action
+
+    # -- the loss ----------------------------------------------------------------------------------
+    def forward(self, tensordict: TensorDictBase) -> TensorDict:
+        k = self.tensor_keys
+        action = self._read(tensordict)
+        td = tensordict.select(*self.in_keys, strict=False)
+        target_params = self.target_value_network_params if self.delay_value else self.value_network_params.detach()
+        with torch.no_grad():
+            self.value_estimator(td, params=self.value_network_params.detach(), target_params=target_params)
+        value_target = td.get(k.value_target).detach()
+        advantage = td.get(k.advantage).detach()
+        with self.value_network_params.to_module(self.value_network):
+            v = self.value_network(td.select(*self.value_network.in_keys).copy()).get(k.value)
+        pad = tensordict.get(k.mask, None)
+        weight = torch.ones(td.batch_size, device=v.device) if pad is None else pad.reshape(td.batch_size).to(v.dtype)
+        count = weight.sum().clamp_min(1)
+        loss_value = (0.5 * (v - value_target).square().reshape(td.batch_size) * weight).sum() / count
+
+        mask = None if k.action_mask is None else tensordict.get(k.action_mask)
+        amp = self.amplitude_network(tensordict.get(k.observation), mask)
+        reward = tensordict.get(("next", k.reward)).reshape(td.batch_size)
+        term = tensordict.get(("next", k.terminated)).reshape(td.batch_size).to(reward.dtype)
+        if self.evidence == "paper":
+            next_v = td.get(("next", k.value)).reshape(td.batch_size)
+            e = reward + (1 - term) * next_v
+        else:
+            e = advantage.reshape(td.batch_size)
+        with torch.no_grad():
+            base = amp.detach().to(torch.complex128)
+            target = amplification_target(base, action, e, rule=self.rule, k=self.k, kappa_max=self.kappa_max,
+                                          shrink=self.shrink, phi1=self.phi1, phi2=self.phi2,
+                                          grover_cap=self.grover_cap, max_iterations=self.max_iterations)
+        inf = infidelity(target.to(amp.dtype), amp)
+        loss_amplitude = (inf * weight).sum() / count
+        with torch.no_grad():
+            p = base.real.square() + base.imag.square()
+            pt = target.real.square() + target.imag.square()
+            g = p.gather(-1, action.unsqueeze(-1)).squeeze(-1)
+            gt = pt.gather(-1, action.unsqueeze(-1)).squeeze(-1)
+
+            def wmean(x):
+                return ((x.to(torch.float64) * weight).sum() / count).to(torch.float32)
+
+            info = {"td_error": wmean(advantage.reshape(td.batch_size)), "chosen_prob": wmean(g),
+                    "target_prob": wmean(gt), "fidelity": wmean(1 - inf.detach())}
+        return TensorDict({"loss_value": self.value_coef * loss_value, "loss_amplitude": loss_amplitude, **info},
+                          batch_size=[])
+
+    @staticmethod
+    def total(losses: TensorDictBase) -> torch.Tensor:
+        """The scalar to back-propagate: the sum of the entries whose names start with ``loss_``."""
+        return sum(v for key, v in losses.items() if key.startswith("loss_"))
