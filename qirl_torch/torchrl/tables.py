@@ -20,6 +20,8 @@ re-checks the dtype, so a table that was swapped for a real one (``from_module(.
 
 from __future__ import annotations
 
+import warnings
+
 import torch
 from torch import nn
 
@@ -190,7 +192,9 @@ class AmplitudeTable(_Table):
         return super().core()
 
     def _apply(self, fn, recurse=True):
-        probe = fn(torch.zeros(1, dtype=self.table.dtype, device=self.table.device))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # the probe itself may warn about discarding imaginary parts
+            probe = fn(torch.zeros(1, dtype=self.table.dtype, device=self.table.device))
         if isinstance(probe, torch.Tensor) and not probe.is_complex():
             raise TypeError(f"casting the amplitude table to {probe.dtype} would drop the imaginary parts of the "
                             "amplitudes; only complex64/complex128 (or a device move) are allowed")
