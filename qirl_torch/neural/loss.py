@@ -94,10 +94,10 @@ def amplification_target(amplitudes: torch.Tensor, action: torch.Tensor, evidenc
     kappa = (k * e).clamp(0, kappa_max)
     chosen = torch.nn.functional.one_hot(action, amplitudes.shape[-1]).bool()
     if not shrink:
-        return _amplify_set_to(amplitudes, chosen, (g + kappa * (1 - g)).detach(), cap)
+        return _amplify_set_to(amplitudes, chosen, g + kappa * (1 - g), cap)
     down = (-k * e).clamp(0, kappa_max)
     t = torch.where(e >= 0, g + kappa * (1 - g), g * (1 - down)).clamp(0, 1)
-    return _match_to(amplitudes, chosen, t.detach(), cap)
+    return _match_to(amplitudes, chosen, t, cap)
 
 
 def infidelity(target: torch.Tensor, amplitudes: torch.Tensor) -> torch.Tensor:

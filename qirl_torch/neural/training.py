@@ -58,7 +58,7 @@ def train_neural_qirl(env, actor, loss_module, optimizer, *, total_frames: int, 
                 optimizer.step()
                 if target_updater is not None:
                     target_updater.step()
-            row = {key: float(v) for key, v in losses.items()}
+            row = {key: float(v.detach()) for key, v in losses.items()}
             row["frames"] = frames
             history.append(row)
             if callback is not None:
