@@ -1,0 +1,288 @@
+r"""The fast path of :class:`~qirl_torch.learner.TabularLearner`: one fused lockstep step.
+
+The readable path (``TabularLearner.step``: ``algorithm.act``, ``qirl_envs.tabular.step``,
+``algorithm.update`` and the bookkeeping, one small tensor op at a time) stays the reference; this
+module does the same arithmetic with fewer, larger operations so that it can be fused:
+
+* amplitudes are handled in a real ``[B * S, A, 2]`` layout (``torch.view_as_real`` of the complex
+  table, a view: no copy), because Inductor generates no code for complex operators. The complex
+  2x2 algebra of :func:`qirl_torch.operator.amplification_scales` is written out on (re, im) pairs
+  in float64, with the phase-only parts (e^{i phi1}, e^{i phi2}, e^{-i delta}) computed once per
+  learner instead of once per step;
+* the amplitude row of the current state is gathered once and serves both the measurement and the
+  update (the TD step does not touch it);
+* every state tensor is updated in place (``copy_``, ``index_put_``, ``scatter_``); the step
+  counter is a 0-d tensor, so the step never synchronises with the host;
+* random numbers: the counter-based uniforms of :mod:`qirl_torch.rng` are computed for a block of
+  steps at once (eager) or inline inside the fused kernel (compiled) — the same numbers either way;
+* ``backend="compiled"`` wraps the step in ``torch.compile(dynamic=False)`` (one compilation per
+  learner set-up); when compilation is not available it falls back to the eager fused step.
+
+TD(0) control and Q-learning are real-valued already: their ``act`` and ``update`` are called as
+they are, inside the fused step.
+
+Equality with the readable path: the eager fused step performs the same float32/float64 operations
+in the same order except for the 2x2 algebra (the same formulas, but with per-learner constants
+hoisted, so float64 results differ in the last bits) and the complex multiply/divide written on
+real pairs; the amplitudes agree to a few float32 ulps (checked at 1e-6 in ``tests/test_fast.py``),
+values, Q tables and all records exactly. The compiled step may in addition reorder float32 sums;
+the tests check it to the same 1e-6.
+"""
+
+from __future__ import annotations
+
+import shutil
+
+import torch
+
+from qirl_envs.tabular import step as _mdp_step
+
+from . import rng
+from .amplitudes import sample_categorical
+from .baselines import QLearning, TDControl
+from .qirl import QiRL
+
+#: Steps of uniforms drawn at once by the eager fused step.
+RNG_BLOCK = 64
+
+BACKENDS = ("readable", "fused", "compiled")
+
+
+def _cmul(ar, ai, br, bi):
+    """(ar + i ai)(br + i bi) on real tensors."""
+    return ar * br - ai * bi, ar * bi + ai * br
+
+
+def _abs_sq(re: torch.Tensor, im: torch.Tensor) -> torch.Tensor:
+    """|re + i im|^2 computed as the complex code does (``z.abs().square()``, whose vectorised
+    kernel rounds differently from ``hypot``); under ``torch.compile`` (no complex code) ``hypot``."""
+    if torch.compiler.is_compiling():
+        return torch.hypot(re, im).square()
+    return torch.complex(re, im).abs().square()
+
+
+def _polar(angle: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """e^{i angle} as (re, im), rounded as ``torch.polar`` rounds it (its kernel is not
+    ``cos``/``sin``); under ``torch.compile`` ``cos`` and ``sin``."""
+    if torch.compiler.is_compiling():
+        return torch.cos(angle), torch.sin(angle)
+    z = torch.view_as_real(torch.polar(torch.ones_like(angle), angle))
+    return z[..., 0], z[..., 1]
+
+
+def phase_constants(phi1: torch.Tensor, phi2: torch.Tensor) -> dict:
+    """Per-learner phase factors, float64 ``[B]`` (re, im pairs): e2 = e^{i phi2}, k = 1 - e^{i phi1},
+    rot = e^{-i delta}, delta = (phi1 + phi2) / 2, and kk = |k|^2 (as ``abs().square()`` computes it)."""
+    p1, p2 = phi1.to(torch.float64), phi2.to(torch.float64)
+    e1r, e1i = _polar(p1)
+    e2r, e2i = _polar(p2)
+    rr, ri = _polar(-(p1 + p2) / 2)
+    kr, ki = 1 - e1r, -e1i
+    return dict(e2r=e2r, e2i=e2i, kr=kr, ki=ki, rr=rr, ri=ri, kk=_abs_sq(kr, ki), delta=(p1 + p2) / 2)
+
+
+def scales_real(g: torch.Tensor, b: torch.Tensor, iterations: torch.Tensor, c: dict):
+    """:func:`qirl_torch.operator.amplification_scales` on real pairs: returns float64
+    ``(fg_re, fg_im, fb_re, fb_im)`` ``[B]`` from float64 ``g``, ``b``, integer ``iterations`` ``[B]``
+    and :func:`phase_constants` ``c``. The same operations in the same order as the complex code
+    (complex products written out, ``|z|`` by :func:`_abs_sq`), so the same bits in eager mode."""
+    nrr, nri = -c["rr"], -c["ri"]
+    # m00 = -rot (1 - k g) e2,  m11 = -rot (1 - k b)
+    m00r, m00i = _cmul(*_cmul(nrr, nri, 1 - c["kr"] * g, -(c["ki"] * g)), c["e2r"], c["e2i"])
+    m11r, m11i = _cmul(nrr, nri, 1 - c["kr"] * b, -(c["ki"] * b))
+    rkr, rki = _cmul(c["rr"], c["ri"], c["kr"], c["ki"])  # rot k
+    m01r, m01i = rkr * b, rki * b  # M'_01 sqrt(b/g)
+    m10r, m10i = _cmul(rkr * g, rki * g, c["e2r"], c["e2i"])  # M'_10 sqrt(g/b)
+    cos_w = 0.5 * (m00r + m11r)
+    n00r, n11r = m00r - cos_w, m11r - cos_w
+    sin_w_sq = 0.5 * (_abs_sq(n00r, m00i) + _abs_sq(n11r, m11i) + 2 * c["kk"] * g * b)
+    sin_w = torch.where(sin_w_sq > 0, torch.where(sin_w_sq > 0, sin_w_sq, 1.0).sqrt(), 0.0)
+    w = torch.atan2(sin_w, cos_w)
+    L = iterations.to(torch.float64)
+    ratio = torch.where(sin_w > 0, torch.sin(L * w) / torch.where(sin_w > 0, sin_w, 1.0), 0.0)
+    pr, pi = _polar(L * c["delta"])
+    cos_lw = torch.cos(L * w)
+    fg_re, fg_im = _cmul(pr, pi, cos_lw + ratio * (n00r + m01r), ratio * (m00i + m01i))
+    fb_re, fb_im = _cmul(pr, pi, cos_lw + ratio * (n11r + m10r), ratio * (m11i + m10i))
+    return fg_re, fg_im, fb_re, fb_im
+
+
+def amplify_real(row: torch.Tensor, power: torch.Tensor, action: torch.Tensor, iterations: torch.Tensor, c: dict):
+    """``operator._amplify`` on a real layout: ``row`` float ``[B, A, 2]`` (re, im), ``power`` its
+    ``|alpha|^2`` ``[B, A]``, ``action`` int ``[B]``, ``iterations`` int ``[B]``, ``c`` the
+    :func:`phase_constants`. Returns the new rows, float ``[B, A, 2]``, normalised."""
+    A = row.shape[-2]
+    chosen = torch.arange(A, device=row.device) == action.unsqueeze(-1)
+    total = power.sum(-1).to(torch.float64)
+    g_raw = torch.where(chosen, power, 0).sum(-1).to(torch.float64)
+    g = g_raw / total
+    b = (total - g_raw).clamp_min(0) / total
+    fg_re, fg_im, fb_re, fb_im = scales_real(g, b, iterations, c)
+    s_re = torch.where(chosen, fg_re.unsqueeze(-1), fb_re.unsqueeze(-1)).to(row.dtype)
+    s_im = torch.where(chosen, fg_im.unsqueeze(-1), fb_im.unsqueeze(-1)).to(row.dtype)
+    if not torch.compiler.is_compiling():
+        # Eager: the complex kernels of _amplify themselves (their scalar tails round with FMAs, so
+        # written-out real products would differ in the last bit now and then).
+        out = torch.view_as_complex(row) * torch.complex(s_re, s_im)
+        norm = (out.real.square() + out.imag.square()).sum(-1, keepdim=True).sqrt()
+        return torch.view_as_real(out / norm)
+    ar, ai = row[..., 0], row[..., 1]
+    out_re, out_im = _cmul(ar, ai, s_re, s_im)
+    norm = (out_re.square() + out_im.square()).sum(-1, keepdim=True).sqrt()
+    inv = 1 / norm  # complex / real in ATen is (re, im) * (1 / norm)
+    return torch.stack((out_re * inv, out_im * inv), -1)
+
+
+def supports(algorithm) -> bool:
+    """Whether the fused step knows ``algorithm`` (QiRL with any schedule, TDControl, QLearning)."""
+    return isinstance(algorithm, (QiRL, TDControl, QLearning))
+
+
+def _streams(algorithm, mdp) -> tuple[int, ...]:
+    streams = (rng.STREAM_ACTION,) if isinstance(algorithm, QiRL) else (rng.STREAM_EXPLORE, rng.STREAM_EXPLORE_ACTION)
+    return streams + (() if mdp.deterministic else (rng.STREAM_TRANSITION,))
+
+
+class FusedStep:
+    """The fused lockstep step of a :class:`~qirl_torch.learner.TabularLearner`.
+
+    ``FusedStep(learner, compiled=False)``; calling it advances every active learner by one step,
+    in place, exactly as ``learner.step()`` does (without building the info dict).
+    ``self.compiled`` says whether ``torch.compile`` is in use (False after a fallback).
+    """
+
+    def __init__(self, learner, compiled: bool = False):
+        self.learner = learner
+        self.algorithm = learner.algorithm
+        if not supports(self.algorithm):
+            raise TypeError(f"the fused step does not support {type(self.algorithm).__name__}")
+        hp, mdp = learner.hp, learner.mdp
+        B = hp.batch_size
+        self.rows = torch.arange(B, device=mdp.device)
+        self.streams = _streams(self.algorithm, mdp)
+        self.keys = {s: learner.keys[s] for s in self.streams}
+        self.consts = phase_constants(hp.phi1, hp.phi2) if isinstance(self.algorithm, QiRL) else {}
+        self._block, self._block_start = None, -1
+        self.compiled = False
+        self._fn = self._step
+        if compiled:
+            self._fn = _compile(self._step)
+            self.compiled = self._fn is not self._step
+        self._fallback_checked = not self.compiled
+
+    # -- random numbers ------------------------------------------------------------------------
+    def _uniforms_inline(self, counter: torch.Tensor) -> dict:
+        return {s: rng.uniform(self.keys[s], counter) for s in self.streams}
+
+    def _uniforms_block(self, counter: int) -> dict:
+        """Uniforms of step ``counter`` from a block of :data:`RNG_BLOCK` steps computed at once."""
+        start = self._block_start
+        if self._block is None or not start <= counter < start + RNG_BLOCK:
+            start = counter
+            counters = torch.arange(start, start + RNG_BLOCK, dtype=torch.int64, device=self.rows.device)
+            self._block = {s: rng.uniform(self.keys[s].unsqueeze(0), counters.unsqueeze(1)) for s in self.streams}
+            self._block_start = start
+        return {s: u[counter - start] for s, u in self._block.items()}
+
+    # -- the step ------------------------------------------------------------------------------
+    def __call__(self) -> None:
+        st, tables = self.learner.state, self.learner.tables
+        real_tables = dict(tables)
+        if "amplitudes" in tables:
+            amp = tables["amplitudes"]
+            real_tables["amplitudes"] = torch.view_as_real(amp).view(amp.shape[0] * amp.shape[1], amp.shape[2], 2)
+        if self.compiled:
+            try:
+                self._fn(real_tables, st, None)
+            except Exception:  # noqa: BLE001 - compiler missing or failing: run eagerly from now on
+                if self._fallback_checked:
+                    raise
+                self._fn, self.compiled = self._step, False
+                self._step(real_tables, st, self._uniforms_block(int(st["counter"])))
+            self._fallback_checked = True
+        else:
+            self._step(real_tables, st, self._uniforms_block(int(st["counter"])))
+
+    def _step(self, tables: dict, st: dict, u: dict | None) -> None:
+        """One step on real tables, in place. ``u``: stream -> uniforms ``[B]``, or None to hash
+        them here from ``st["counter"]`` (the compiled step)."""
+        lr = self.learner
+        hp, mdp, alg = lr.hp, lr.mdp, self.algorithm
+        if u is None:
+            u = self._uniforms_inline(st["counter"])
+        active = ~st["finished"]
+        obs = st["obs"]
+        if isinstance(alg, QiRL):
+            S = mdp.num_states
+            flat = self.rows * S + obs
+            amp = tables["amplitudes"]
+            row = amp[flat]  # [B, A, 2]
+            power = row[..., 0].square() + row[..., 1].square()
+            action = sample_categorical(power, u[rng.STREAM_ACTION])
+        else:
+            action = alg.act(tables, hp, obs, lambda s: u[s])
+        next_obs, reward, terminated = _mdp_step(mdp, obs, action, u.get(rng.STREAM_TRANSITION))
+        if isinstance(alg, QiRL):
+            values = tables["values"]
+            v = values[self.rows, obs]
+            v_next = torch.where(terminated, 0.0, values[self.rows, next_obs])
+            td_error = reward.to(values.dtype) + hp.gamma.to(values.dtype) * v_next - v
+            delta_v = torch.where(active, hp.eta.to(values.dtype) * td_error, 0.0)
+            values.index_put_((self.rows, obs), v + delta_v)
+            next_value = torch.where(terminated, 0.0, values[self.rows, next_obs])
+            prob = power.gather(-1, action.unsqueeze(-1)).squeeze(-1)
+            iterations = alg.schedule(reward, next_value, prob, hp.k)
+            after = amplify_real(row, power, action, iterations, self.consts)
+            amp.index_put_((flat,), torch.where(active.unsqueeze(-1).unsqueeze(-1), after, row))
+        else:
+            delta_v = alg.update(tables, hp, obs, action, reward, next_obs, terminated, active)["delta_v"]
+        self._bookkeeping(st, active, obs, reward, next_obs, terminated, delta_v)
+
+    def _bookkeeping(self, st, active, obs, reward, next_obs, terminated, delta_v) -> None:
+        """The tail of ``TabularLearner.step``, in place."""
+        lr = self.learner
+        st["episode_steps"].add_(active.to(torch.int64))
+        st["episode_return"].add_(torch.where(active, reward, 0.0).to(torch.float32))
+        st["episode_max_dv"].copy_(torch.maximum(st["episode_max_dv"], delta_v.abs().to(torch.float32)))
+        truncated = st["episode_steps"] >= lr.max_episode_steps
+        ended = active & (terminated | truncated)
+        success = terminated & lr.goal_states[next_obs]
+        E = lr.num_episodes
+        at = (self.rows, st["episode"].clamp_max(E - 1))  # index_put_ on the [B, E] tables themselves,
+        for key, value in (("steps", st["episode_steps"]), ("returns", st["episode_return"]), ("success", success)):
+            table = st[key]  # not on a view, so that the compiled step updates them in place
+            table.index_put_(at, torch.where(ended, value.to(table.dtype), table[at]))
+        if lr.stop_tolerance is not None:
+            converged = ended & (st["episode_max_dv"] <= lr.stop_tolerance)
+            st["converged_episode"].copy_(torch.where(converged & (st["converged_episode"] < 0), st["episode"],
+                                                      st["converged_episode"]))
+            st["finished"].logical_or_(converged)
+        st["episode"].add_(ended.to(torch.int64))
+        st["finished"].logical_or_(st["episode"] >= E)
+        obs.copy_(torch.where(ended, lr.hp.start_state, torch.where(active, next_obs, obs)))
+        for key in ("episode_steps", "episode_return", "episode_max_dv"):
+            st[key].masked_fill_(ended, 0)
+        st["counter"].add_(1)
+
+
+def compile_available() -> bool:
+    """Whether ``torch.compile`` can be used here (a C++ compiler for Inductor's CPU code)."""
+    try:
+        import torch._inductor.config  # noqa: F401
+    except Exception:  # noqa: BLE001
+        return False
+    return any(shutil.which(cxx) for cxx in ("g++", "c++", "clang++"))
+
+
+def _compile(fn):
+    """``torch.compile(fn, dynamic=False)``, or ``fn`` itself when compilation is unavailable."""
+    if not compile_available():
+        return fn
+    try:
+        return torch.compile(fn, dynamic=False, fullgraph=False)
+    except Exception:  # noqa: BLE001
+        return fn
+
+
+__all__ = ["BACKENDS", "FusedStep", "amplify_real", "compile_available", "phase_constants", "scales_real", "supports",
+           "RNG_BLOCK"]
