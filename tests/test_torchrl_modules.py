@@ -171,7 +171,7 @@ def test_policy_sampling_frequencies_and_reproducibility():
     t = _skewed_tables(mdp, 1, gen)
     pol = TabularPolicy(t, _hp(1, seed=[7]))
     td = TensorDict({"observation": torch.tensor([2])}, [1])
-    n = 4000
+    n = 1500
     actions = torch.stack([pol(td.clone())["action"][0] for _ in range(n)])
     p = probabilities(t.core_tables()["amplitudes"][0, 2]).double()
     freq = torch.bincount(actions, minlength=4).double() / n

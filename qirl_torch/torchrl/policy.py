@@ -146,12 +146,16 @@ class TabularPolicy(TensorDictModuleBase):
             c = int(self.counter)
             self.counter.add_(1)
             return 0, c
-        if self._local is None or self._local[0] != os.getpid():
-            salt = torch.initial_seed()
-            if salt == _TORCH_DEFAULT_SEED:  # no set_seed in this worker: at least differ by process
-                salt = salt ^ (os.getpid() << 20)
-            self._local = [os.getpid(), (salt * 0x9E3779B97F4A7C15) & 0x7FFFFFFFFFFFFFFF, 0]
-        _, salt, c = self._local
+        pid, seed = os.getpid(), torch.initial_seed()
+        if self._local is None or self._local[0] != pid:
+            # first call in this process: the torch seed is still the parent's (or torch's default)
+            self._local = [pid, None, 0, seed]
+        if self._local[1] is None or self._local[1][0] != seed:
+            inherited = seed == self._local[3] or seed == _TORCH_DEFAULT_SEED
+            salt = seed ^ (pid << 20) if inherited else seed  # no set_seed yet: at least differ by process
+            self._local[1] = (seed, (salt * 0x9E3779B97F4A7C15) & 0x7FFFFFFFFFFFFFFF)
+            self._local[2] = 0
+        salt, c = self._local[1][1], self._local[2]
         self._local[2] += 1
         return salt, c
 

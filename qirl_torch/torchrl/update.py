@@ -98,6 +98,7 @@ class TabularUpdate(LossModule):
         self.observation_encoding = observation_encoding
         self.compute_advantage = bool(compute_advantage)
         self.register_buffer("updates", torch.zeros((), dtype=torch.int64))  # transitions applied so far
+        self.make_value_estimator()  # eagerly, so state_dict() has the same entries before and after use
 
     # -- value estimator --------------------------------------------------------------------------
     def make_value_estimator(self, value_type: ValueEstimators = None, **hyperparams):
@@ -118,7 +119,8 @@ class TabularUpdate(LossModule):
         return self
 
     def _forward_value_estimator_keys(self, **kwargs) -> None:
-        self._value_estimator = None  # rebuilt with the new keys on first use
+        if getattr(self, "hparams", None) is not None:
+            self.make_value_estimator(self.value_type)  # rebuilt with the new keys
 
     # -- reading the batch ------------------------------------------------------------------------
     def _read(self, batch: TensorDictBase):
