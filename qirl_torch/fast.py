@@ -134,8 +134,14 @@ def amplify_real(row: torch.Tensor, power: torch.Tensor, action: torch.Tensor, i
 
 
 def supports(algorithm) -> bool:
-    """Whether the fused step knows ``algorithm`` (QiRL with any schedule, TDControl, QLearning)."""
-    return isinstance(algorithm, (QiRL, TDControl, QLearning))
+    """Whether the fused step knows ``algorithm``: QiRL with any iteration schedule, TDControl,
+    QLearning. Subclasses that change the reinforcement (e.g. ``configs.MatchedQiRL``) or the
+    updates are not known and run on the readable path: the fused step would silently run the
+    base class's rule instead."""
+    if isinstance(algorithm, QiRL):
+        cls = type(algorithm)
+        return all(getattr(cls, m) is getattr(QiRL, m) for m in ("act", "update", "reinforce"))
+    return type(algorithm) in (TDControl, QLearning)
 
 
 def _streams(algorithm, mdp) -> tuple[int, ...]:
