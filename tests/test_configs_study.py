@@ -110,3 +110,15 @@ def test_td_study_learns_the_shortest_paths_on_the_chain():
     assert res.final_optimal.all(), res.final_length
     assert (res.settled_episode >= 0).all()
     assert torch.equal(res.shortest, torch.tensor([15, 15, 15, 8, 8, 8, 9, 9, 9, 11, 11, 11]))
+
+
+def test_fast_backends_never_substitute_the_paper_rule_for_matched():
+    mdp = small_chain()
+    hp = Hyperparameters.create(4, seed=torch.arange(4), eta=0.3)
+    auto = TabularLearner(mdp, make_qirl("matched"), hp, 30, 30)
+    readable = TabularLearner(mdp, make_qirl("matched"), hp, 30, 30, backend="readable")
+    a, r = auto.run(), readable.run()
+    assert torch.equal(a.steps, r.steps)
+    torch.testing.assert_close(a.tables["amplitudes"], r.tables["amplitudes"])
+    paper = TabularLearner(mdp, make_qirl("paper"), hp, 30, 30).run()
+    assert not torch.equal(paper.tables["amplitudes"], a.tables["amplitudes"])
