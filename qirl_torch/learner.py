@@ -26,12 +26,27 @@ from qirl_envs.tabular import step as _mdp_step
 
 from . import rng
 from ._checks import check_index
+from .fast import BACKENDS, FusedStep, compile_available, supports
 from .hyperparameters import Hyperparameters
 
 #: Host synchronisations are needed only to know when every learner is done; check this often.
 DONE_CHECK_EVERY = 64
 
 CHECKPOINT_VERSION = 1
+
+#: Batch size from which ``backend="auto"`` compiles the fused step (docs/benchmarks.md).
+COMPILE_MIN_BATCH = 8192
+
+
+def choose_backend(algorithm, batch_size: int, device) -> str:
+    """The ``"auto"`` backend: ``"readable"`` for algorithms the fused step does not know,
+    ``"compiled"`` from :data:`COMPILE_MIN_BATCH` learners up when ``torch.compile`` works here
+    (its one-off compilation then pays for itself), else ``"fused"``."""
+    if not supports(algorithm):
+        return "readable"
+    if batch_size >= COMPILE_MIN_BATCH and compile_available():
+        return "compiled"
+    return "fused"
 
 
 @dataclass
@@ -62,11 +77,16 @@ class TabularLearner:
         goal_states: bool ``[S]`` counted as success; default ``mdp.terminal``.
         stop_tolerance: e of the stopping rule, or None to always run ``num_episodes``.
         value_dtype: dtype of V (and Q) tables.
+        backend: how :meth:`run` steps: ``"readable"`` (:meth:`step`, the reference), ``"fused"``
+            (:class:`qirl_torch.fast.FusedStep`, the same arithmetic in fewer, in-place ops),
+            ``"compiled"`` (the fused step under ``torch.compile``; falls back to ``"fused"`` when
+            compilation is unavailable) or ``"auto"`` (see :func:`choose_backend`). Algorithms the
+            fused step does not know always run ``"readable"``. :meth:`step` is always readable.
     """
 
     def __init__(self, mdp, algorithm, hparams: Hyperparameters, num_episodes: int, max_episode_steps: int = 1000,
                  goal_states: torch.Tensor | None = None, stop_tolerance: float | None = None,
-                 value_dtype: torch.dtype = torch.float32):
+                 value_dtype: torch.dtype = torch.float32, backend: str = "auto"):
         if not isinstance(hparams, Hyperparameters):
             raise TypeError(f"hparams must be Hyperparameters, got {type(hparams).__name__}")
         for name, v in (("num_episodes", num_episodes), ("max_episode_steps", max_episode_steps)):
@@ -86,6 +106,12 @@ class TabularLearner:
         if self.goal_states.shape != (mdp.num_states,) or self.goal_states.dtype != torch.bool:
             raise ValueError(f"goal_states must be bool [{mdp.num_states}], got {self.goal_states.dtype} {tuple(self.goal_states.shape)}")
         self.stop_tolerance = stop_tolerance
+        if backend not in BACKENDS + ("auto",):
+            raise ValueError(f"backend must be one of {BACKENDS + ('auto',)}, got {backend!r}")
+        self.backend = choose_backend(algorithm, self.hp.batch_size, mdp.device) if backend == "auto" else backend
+        if not supports(algorithm):
+            self.backend = "readable"
+        self._fused = None
         B, E = self.hp.batch_size, num_episodes
         self.keys = {s: rng.stream_key(self.hp.seed, s) for s in
                      (rng.STREAM_ACTION, rng.STREAM_TRANSITION, rng.STREAM_EXPLORE, rng.STREAM_EXPLORE_ACTION)}
@@ -157,12 +183,18 @@ class TabularLearner:
         With ``checkpoint_path``, the full learner state is written there atomically every
         ``checkpoint_every`` steps and at the end; :meth:`load_checkpoint` resumes it exactly.
         """
-        start = self.counter
-        while max_steps is None or self.counter - start < max_steps:
-            if (self.counter - start) % DONE_CHECK_EVERY == 0 and bool(self.state["finished"].all()):
+        step = self.step
+        if self.backend != "readable":
+            if self._fused is None:
+                self._fused = FusedStep(self, compiled=self.backend == "compiled")
+            step = self._fused
+        start = counter = self.counter  # a host-side copy of state["counter"], so the loop never syncs
+        while max_steps is None or counter - start < max_steps:
+            if (counter - start) % DONE_CHECK_EVERY == 0 and bool(self.state["finished"].all()):
                 break
-            self.step()
-            if checkpoint_path is not None and (self.counter - start) % checkpoint_every == 0:
+            step()
+            counter += 1
+            if checkpoint_path is not None and (counter - start) % checkpoint_every == 0:
                 self.save_checkpoint(checkpoint_path)
         if checkpoint_path is not None:
             self.save_checkpoint(checkpoint_path)

@@ -1,0 +1,75 @@
+"""Native learner throughput on the 58-state chain: learner-steps/s vs the plain per-step loop.
+
+One learner-step = one env step, TD update and amplification of one learner. The plain loop is
+tests/oracles.py's loop_learner (one learner, Python floats, dense operator), measured in the same run.
+
+    python benchmarks/learner.py [--batches 1 64 1024 16384 65536] [--backends readable fused compiled]
+                                 [--steps 50] [--json out.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+import torch
+
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "tests"))
+sys.path.insert(0, os.path.dirname(__file__))
+
+from _common import load, print_table, write_json  # noqa: E402
+from oracles import loop_learner, paper_schedule  # noqa: E402
+from qirl_envs import MARKOV58_STARTS, load_markov58  # noqa: E402
+from qirl_torch import Hyperparameters, QiRL, TabularLearner  # noqa: E402
+
+
+def loop_rate(mdp, episodes: int = 3) -> float:
+    """Learner-steps/s of the plain per-step Python loop (one QiRL learner)."""
+    hp = dict(eta=0.05, gamma=0.99, k=0.01, phi1=3.141592653589793, phi2=3.141592653589793, epsilon=0.1,
+              temperature=1.0, start_state=0, seed=0)
+    t = time.perf_counter()
+    steps = loop_learner(mdp, "qirl", hp, episodes, 1000, schedule=paper_schedule)[0]
+    return sum(steps) / (time.perf_counter() - t)
+
+
+def learner_rate(mdp, batch: int, backend: str, steps: int) -> tuple[float, float]:
+    """(learner-steps/s, seconds of the first (warm-up/compile) 5 steps) of a QiRL TabularLearner."""
+    starts = torch.tensor(MARKOV58_STARTS).repeat(batch // 4 + 1)[:batch]
+    hp = Hyperparameters.create(batch, eta=0.05, seed=torch.arange(batch), start_state=starts)
+    learner = TabularLearner(mdp, QiRL(), hp, num_episodes=3000, max_episode_steps=1000, backend=backend)
+    t = time.perf_counter()
+    learner.run(max_steps=5)
+    warm = time.perf_counter() - t
+    t = time.perf_counter()
+    learner.run(max_steps=steps)
+    return batch * steps / (time.perf_counter() - t), warm
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--batches", type=int, nargs="+", default=[1, 64, 1024, 16384, 65536])
+    p.add_argument("--backends", nargs="+", default=["readable", "fused", "compiled"])
+    p.add_argument("--steps", type=int, default=50, help="timed lockstep steps per measurement")
+    p.add_argument("--json")
+    args = p.parse_args(argv)
+    mdp = load_markov58()
+    loop = loop_rate(mdp)
+    print(f"plain per-step loop (tests/oracles.py loop_learner): {loop:.3g} learner-steps/s  [load {load()}]")
+    rows = []
+    for backend in args.backends:
+        for batch in args.batches:
+            steps = args.steps if backend != "readable" or batch <= 16384 else max(5, args.steps // 5)
+            rate, warm = learner_rate(mdp, batch, backend, steps)
+            rows.append({"backend": backend, "B": batch, "learner-steps/s": f"{rate:.3g}",
+                         "x loop": f"{rate / loop:.0f}", "us/lockstep": f"{batch / rate * 1e6:.0f}",
+                         "warm-up s": f"{warm:.1f}", "load": load()})
+            print(" | ".join(str(v) for v in rows[-1].values()), flush=True)
+    print()
+    print_table(rows, list(rows[0]))
+    write_json(args.json, {"loop_steps_per_s": loop, "rows": rows})
+
+
+if __name__ == "__main__":
+    main()
