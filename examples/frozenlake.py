@@ -1,0 +1,86 @@
+"""QiRL and Q-learning on Gymnasium's FrozenLake through torchrl.envs.GymEnv.
+
+Trains each algorithm with a TorchRL Collector, and after every batch computes the exact success
+rate of the greedy (most probable) policy from Gymnasium's own transition model ``P``; prints the
+final rates and plots the curves.
+
+Run: python examples/frozenlake.py [--map 4x4|8x8] [--slippery] [--frames 20000] [--out frozenlake.png]
+"""
+
+import argparse
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import torch  # noqa: E402
+from torchrl.envs import GymEnv  # noqa: E402
+
+from qirl_envs import mdp_from_gymnasium  # noqa: E402
+from qirl_torch import Hyperparameters, QiRL, QLearning  # noqa: E402
+from qirl_torch.torchrl import LearnerTables, TabularUpdate, make_collector, qirl_policy  # noqa: E402
+
+parser = argparse.ArgumentParser(description=__doc__)
+parser.add_argument("--map", choices=["4x4", "8x8"], default="4x4")
+parser.add_argument("--slippery", action="store_true")
+parser.add_argument("--frames", type=int, default=20_000)
+parser.add_argument("--frames-per-batch", type=int, default=500)
+parser.add_argument("--seed", type=int, default=0)
+parser.add_argument("--out", default="frozenlake.png")
+args = parser.parse_args()
+torch.set_num_threads(1)
+
+env_id = "FrozenLake-v1" if args.map == "4x4" else "FrozenLake8x8-v1"
+env = GymEnv(env_id, is_slippery=args.slippery, categorical_action_encoding=True)
+env.set_seed(args.seed)
+base = env._env.unwrapped
+S, A = base.observation_space.n, base.action_space.n
+mdp = mdp_from_gymnasium(base.P, S, A)  # the exact model, for evaluation only (both learners are model-free)
+goal = torch.zeros(S, dtype=torch.bool)
+goal[S - 1] = True
+
+
+def greedy_success(greedy: torch.Tensor, horizon: int = 200) -> float:
+    """P(reach the goal within ``horizon`` steps from state 0) under the deterministic policy ``greedy`` [S]."""
+    dist = torch.zeros(S, dtype=torch.float64)
+    dist[0] = 1.0
+    rows = torch.arange(S)
+    p = mdp.probs[rows, greedy].double()  # [S, K]
+    nxt = mdp.next_state[rows, greedy]  # [S, K]
+    reached = 0.0
+    for _ in range(horizon):
+        new = torch.zeros(S, dtype=torch.float64).index_add_(0, nxt.reshape(-1), (dist.unsqueeze(-1) * p).reshape(-1))
+        reached += float(new[goal].sum())
+        dist = torch.where(mdp.terminal, 0.0, new)
+    return reached
+
+
+# FrozenLake pays +1 only at the goal; QiRL's schedule needs k (r + V) >= some positive count, so
+# k = 1 turns the first successes into amplification (the paper's k = 0.01 suits rewards of +100).
+algorithms = {
+    "QiRL": (QiRL(), Hyperparameters.create(1, eta=0.2, gamma=0.95, k=1.0, seed=[args.seed])),
+    "Q-learning (eps 0.1)": (QLearning(mdp.action_mask), Hyperparameters.create(1, eta=0.2, gamma=0.95, epsilon=0.1,
+                                                                                 seed=[args.seed])),
+}
+curves = {}
+for name, (algo, hp) in algorithms.items():
+    tables = LearnerTables(algo, mdp.action_mask)  # one shared table, the unbatched Gym env
+    policy = qirl_policy(tables, hp, env=env)
+    update = TabularUpdate(tables, hp)
+    xs, ys = [], []
+    collector = make_collector(env, policy, frames_per_batch=args.frames_per_batch, total_frames=args.frames)
+    for i, batch in enumerate(collector):
+        update(batch)
+        xs.append((i + 1) * args.frames_per_batch)
+        ys.append(greedy_success(algo.greedy_actions(tables.core_tables(), hp)[0]))
+    curves[name] = (xs, ys)
+    print(f"{name:22s} greedy success rate after {xs[-1]} frames: {ys[-1]:.3f}")
+
+for name, (xs, ys) in curves.items():
+    plt.plot(xs, ys, label=name)
+plt.xlabel("frames")
+plt.ylabel("greedy success rate")
+plt.title(f"{env_id} ({'slippery' if args.slippery else 'not slippery'})")
+plt.legend()
+plt.savefig(args.out, dpi=120)
+print(f"plot written to {args.out}")

@@ -1,0 +1,52 @@
+"""QiRL in a TorchRL training loop on the 58-state chain of Sec. IV-B (Dong et al. 2012).
+
+Run: python examples/torchrl_collector.py [--frames 40000] [--learners 16]
+"""
+
+import argparse
+
+import torch
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+from qirl_envs import MARKOV58_GOAL, MARKOV58_STARTS, TabularEnv, load_markov58
+from qirl_torch import Hyperparameters, QiRL
+from qirl_torch.torchrl import LearnerTables, TabularUpdate, log_metrics, make_collector, make_logger, qirl_policy
+
+parser = argparse.ArgumentParser(description=__doc__)
+parser.add_argument("--learners", type=int, default=16, help="independent learners (env batch size B)")
+parser.add_argument("--frames", type=int, default=40_000, help="total transitions over all learners")
+parser.add_argument("--log-dir", default="runs", help="CSV logs go here")
+args = parser.parse_args()
+torch.set_num_threads(1)
+B = args.learners
+
+# 1. The environment: B learners on the chain, from the four start states of the paper.
+mdp = load_markov58()
+starts = torch.tensor(MARKOV58_STARTS).repeat(B // 4 + 1)[:B]
+env = TabularEnv(mdp, B, start_states=starts, max_episode_steps=200)
+
+# 2. Hyperparameters (the paper's gamma = 0.99, k = 0.01; eta = 0.05), one seed per learner.
+hp = Hyperparameters.create(B, eta=0.05, gamma=0.99, k=0.01, seed=torch.arange(B))
+
+# 3. The modules: tables (buffers), the policy (measurement, eq. 7), the update (eq. 13 + Q^L).
+tables = LearnerTables(QiRL(), mdp.action_mask, num_learners=B)
+policy = qirl_policy(tables, hp, env=env)
+update = TabularUpdate(tables, hp)
+
+# 4. Collect one step per learner per batch (frames_per_batch = B), update in place, log.
+collector = make_collector(env, policy, frames_per_batch=B, total_frames=args.frames)
+logger = make_logger("qirl_markov58", args.log_dir)
+for i, batch in enumerate(collector):
+    metrics = update(batch)
+    if i % 250 == 0:
+        log_metrics(logger, metrics, step=i)
+        print(f"batch {i:5d}  td_error {float(metrics['td_error']):+8.3f}  mean L {float(metrics['iterations']):.3f}  "
+              f"greedy prob {float(metrics['greedy_prob']):.3f}")
+
+# 5. Evaluate the greedy (most probable) action of every learner from its start state.
+with set_exploration_type(ExplorationType.DETERMINISTIC):
+    rollout = env.rollout(100, policy, break_when_any_done=False)
+reached = (rollout["next", "observation"] == MARKOV58_GOAL).any(-1)
+steps = (rollout["next", "observation"] == MARKOV58_GOAL).int().argmax(-1) + 1
+print(f"greedy policy reaches S38 for {int(reached.sum())}/{B} learners; "
+      f"steps (start S1/S15/S19/S24 ...): {torch.where(reached, steps, -1).tolist()}")
