@@ -18,6 +18,7 @@ from torchrl.envs import GymEnv  # noqa: E402
 
 from qirl_envs import mdp_from_gymnasium  # noqa: E402
 from qirl_torch import Hyperparameters, QiRL, QLearning  # noqa: E402
+from qirl_torch.configs import make_qirl  # noqa: E402
 from qirl_torch.torchrl import LearnerTables, TabularUpdate, make_collector, qirl_policy  # noqa: E402
 
 parser = argparse.ArgumentParser(description=__doc__)
@@ -58,7 +59,9 @@ def greedy_success(greedy: torch.Tensor, horizon: int = 200) -> float:
 # FrozenLake pays +1 only at the goal; QiRL's schedule needs k (r + V) >= some positive count, so
 # k = 1 turns the first successes into amplification (the paper's k = 0.01 suits rewards of +100).
 algorithms = {
-    "QiRL": (QiRL(), Hyperparameters.create(1, eta=0.2, gamma=0.95, k=1.0, seed=[args.seed])),
+    "QiRL (paper)": (QiRL(), Hyperparameters.create(1, eta=0.2, gamma=0.95, k=1.0, seed=[args.seed])),
+    # phase-matched amplification to g + kappa (1 - g), kappa = clip(k (r + V(s')), 0, 1): docs/algorithm.md
+    "QiRL (matched)": (make_qirl("matched"), Hyperparameters.create(1, eta=0.2, gamma=0.95, k=1.0, seed=[args.seed])),
     "Q-learning (eps 0.1)": (QLearning(mdp.action_mask), Hyperparameters.create(1, eta=0.2, gamma=0.95, epsilon=0.1,
                                                                                  seed=[args.seed])),
 }
