@@ -41,6 +41,8 @@ def parse_args():
     p.add_argument("--methods", default="qirl-paper,qirl-matched,td,q", help="comma-separated subset")
     p.add_argument("--out", default="outputs/markov58", help="folder for the PNG and JSON")
     p.add_argument("--threads", type=int, default=max(1, torch.get_num_threads()))
+    p.add_argument("--max-episode-steps", type=int, default=100,
+                   help="time limit per episode (truncation); the shortest paths are 8-15 steps")
     return p.parse_args()
 
 
@@ -74,7 +76,10 @@ def main():
 
     results = {}
     for name in methods:
-        res = run_study(mdp, make_algorithm(name, mdp), hp, episodes, max_episode_steps=1000, eval_every=100)
+        # The paper's rule traps many learners in long episodes; the compiled step pays for itself there.
+        backend = "compiled" if name == "qirl-paper" else "auto"
+        res = run_study(mdp, make_algorithm(name, mdp), hp, episodes, max_episode_steps=args.max_episode_steps,
+                        eval_every=100, backend=backend)
         results[name] = res
         print(f"  {name:13s} {res.seconds:7.1f} s, {res.total_steps} lockstep steps")
 

@@ -52,6 +52,8 @@ def parse_args():
     p.add_argument("--methods", default=",".join(QIRL_METHODS + BASELINES))
     p.add_argument("--epsilon", type=float, default=0.1)
     p.add_argument("--temperature", type=float, default=1.0)
+    p.add_argument("--max-episode-steps", type=int, default=100,
+                   help="time limit per episode (truncation); shortest paths are 6-15 steps")
     p.add_argument("--out", default="outputs/robustness")
     return p.parse_args()
 
@@ -86,7 +88,10 @@ def main():
     t_start = time.perf_counter()
     for gname, mdp in graphs:
         for m in methods:
-            res = run_study(mdp, make_algorithm(m, mdp), hp, episodes, max_episode_steps=1000, eval_every=100)
+            # the paper's rule traps many learners in long episodes: the compiled step pays for itself there
+            backend = "compiled" if m in ("paper", "paper+cap") else "auto"
+            res = run_study(mdp, make_algorithm(m, mdp), hp, episodes, max_episode_steps=args.max_episode_steps,
+                            eval_every=100, backend=backend)
             settled = res.settled_episode.reshape(shape).numpy()
             raw.setdefault(m, {})[gname] = {
                 "optimal": res.final_optimal.reshape(shape).numpy(),
@@ -103,7 +108,8 @@ def main():
     # ---- summaries -----------------------------------------------------------------------------
     summary = {"config": {"graphs": [g for g, _ in graphs], "seeds": seeds, "episodes": episodes, "etas": etas,
                           "starts": [f"S{s + 1}" for s in MARKOV58_STARTS], "epsilon": args.epsilon,
-                          "temperature": args.temperature, "seconds": seconds}, "methods": {}}
+                          "temperature": args.temperature, "max_episode_steps": args.max_episode_steps,
+                          "seconds": seconds}, "methods": {}}
     for m in methods:
         per_graph = raw[m]
         entry = {"by_eta": {}, "by_start": {}, "overall": {}}
