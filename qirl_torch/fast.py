@@ -31,6 +31,7 @@ the tests check it to the same 1e-6.
 
 from __future__ import annotations
 
+import math
 import shutil
 
 import torch
@@ -40,6 +41,9 @@ from qirl_envs.tabular import step as _mdp_step
 from . import rng
 from .amplitudes import sample_categorical
 from .baselines import QLearning, TDControl
+from .configs import MatchedQiRL
+from .phase_matching import (DEFAULT_MAX_ITERATIONS, SignedTargetSchedule, TargetProbabilitySchedule, _grover_steps,
+                             _one_step_reach, _safe_sqrt)
 from .qirl import QiRL
 
 #: Steps of uniforms drawn at once by the eager fused step.
@@ -133,11 +137,113 @@ def amplify_real(row: torch.Tensor, power: torch.Tensor, action: torch.Tensor, i
     return torch.stack((out_re * inv, out_im * inv), -1)
 
 
+def grover_scales(g: torch.Tensor, b: torch.Tensor, iterations: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Q(pi, pi)^L in the (Phi_g, Phi_b) plane by the closed form of eq. (12): real float64 ``[B]``
+
+        f_g = sin((2L+1) theta) / sin(theta),   f_b = cos((2L+1) theta) / cos(theta),
+
+    sin(theta) = sqrt(g), cos(theta) = sqrt(b), theta = atan2(sqrt g, sqrt b) (no asin, so g near 1
+    loses nothing). Equal to :func:`qirl_torch.operator.amplification_scales` at phi1 = phi2 = pi
+    (whose factors carry imaginary parts of 1e-16 from e^{i pi}) to float64 rounding. The limits:
+    g = 0 gives f_g = 2L + 1 (times Phi_g = 0), f_b = 1; g = 1 gives f_g = (-1)^L = sin((2L+1) pi/2),
+    f_b = 1 (times Phi_b = 0). The two divisions are guarded rather than removed: a division-free
+    form scaled by sqrt(g b) would underflow the renormalisation for float32 rows with g < 1e-30.
+    One atan2, one sin, one cos and two sqrt per row, against atan2, 3 sin/cos, 3 polar and the
+    complex 2x2 algebra of the general form. ``g``, ``b`` float64 ``[B]`` (g + b = 1), ``iterations``
+    integer ``[B]``."""
+    sg, sb = g.sqrt(), b.sqrt()
+    odd = 2 * iterations.to(torch.float64) + 1
+    angle = odd * torch.atan2(sg, sb)
+    f_g = torch.where(sg > 0, torch.sin(angle) / torch.where(sg > 0, sg, 1.0), odd)
+    f_b = torch.where(sb > 0, torch.cos(angle) / torch.where(sb > 0, sb, 1.0), 1.0)
+    return f_g, f_b
+
+
+def _good_probability(power: torch.Tensor, good: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """(g, b) float64 ``[B]`` of a good set ``good`` bool ``[B, A]`` from ``power`` ``[B, A]``, as
+    ``operator._amplify`` and ``phase_matching._amplify_set_to`` compute them."""
+    total = power.sum(-1).to(torch.float64)
+    g_raw = torch.where(good, power, 0).sum(-1).to(torch.float64)
+    return g_raw / total, (total - g_raw).clamp_min(0) / total
+
+
+def _scale_rows(row: torch.Tensor, s_re: torch.Tensor, s_im: torch.Tensor | None) -> torch.Tensor:
+    """row * (s_re + i s_im), renormalised: ``row`` ``[B, A, 2]``, scales ``[B, A]`` of its dtype
+    (``s_im`` None: a real scale, two products per entry instead of a complex product)."""
+    ar, ai = row[..., 0], row[..., 1]
+    if s_im is None:
+        out_re, out_im = ar * s_re, ai * s_re
+    else:
+        out_re, out_im = _cmul(ar, ai, s_re, s_im)
+    inv = 1 / (out_re.square() + out_im.square()).sum(-1, keepdim=True).sqrt()
+    return torch.stack((out_re * inv, out_im * inv), -1)
+
+
+def grover_real(row: torch.Tensor, power: torch.Tensor, action: torch.Tensor, iterations: torch.Tensor) -> torch.Tensor:
+    """``operator._amplify(rows, action, L, pi, pi)`` on a real layout with :func:`grover_scales`:
+    ``row`` float ``[B, A, 2]``, ``power`` its ``|alpha|^2`` ``[B, A]``, ``action``, ``iterations``
+    int ``[B]``. Returns the new rows ``[B, A, 2]``, normalised. Agrees with the complex operator to
+    a few float32 ulps (not bit for bit: other float64 formulas). Meant for ``torch.compile``."""
+    chosen = torch.arange(row.shape[-2], device=row.device) == action.unsqueeze(-1)
+    g, b = _good_probability(power, chosen)
+    f_g, f_b = grover_scales(g, b, iterations)
+    scale = torch.where(chosen, f_g.unsqueeze(-1), f_b.unsqueeze(-1)).to(row.dtype)
+    return _scale_rows(row, scale, None)
+
+
+def matched_real(row: torch.Tensor, power: torch.Tensor, action: torch.Tensor, target: torch.Tensor, shrink: bool,
+                 max_iterations: int = DEFAULT_MAX_ITERATIONS) -> torch.Tensor:
+    """The reinforcement of ``configs.MatchedQiRL`` after its target (``phase_matching._amplify_set_to``,
+    or ``_match_to`` with ``shrink``) on a real layout, for ``torch.compile``.
+
+    ``row`` float ``[B, A, 2]``, ``power`` ``[B, A]``, ``action`` int ``[B]``, ``target`` float64
+    ``[B]`` in [0, 1]. Returns ``[B, A, 2]``. Same steps as the complex code: L Grover iterations
+    (:func:`grover_scales`, closed form) where one matched step cannot reach the target, then one
+    phase-matched application c_g = (s + 2u) + i sin(phi), c_b = s; rows with g = 0 or t <= g
+    unchanged. The Grover factors are real here (the complex code's carry 1e-16 imaginary parts), so
+    the result agrees to a few float32 ulps, not bit for bit.
+    """
+    chosen = torch.arange(row.shape[-2], device=row.device) == action.unsqueeze(-1)
+    good, t = chosen, target
+    if shrink:  # _match_to: shrinking a is amplifying its complement to 1 - t
+        g0 = (torch.where(chosen, power, 0).sum(-1) / power.sum(-1)).to(torch.float64)
+        down = t < g0
+        good = torch.where(down.unsqueeze(-1), ~chosen, chosen)
+        t = torch.where(down, 1 - t, t)
+    g, b = _good_probability(power, good)
+    active = (g > 0) & (t > g)
+    g_a, b_a, t_a = torch.where(active, g, 0.5), torch.where(active, b, 0.5), torch.where(active, t, 0.75)
+    steps = _grover_steps(g_a, t_a, max_iterations)
+    grover = steps > 0
+    f_g, f_b = grover_scales(g_a, b_a, steps)
+    f_g, f_b = torch.where(grover, f_g, 1.0), torch.where(grover, f_b, 1.0)
+    p_g, p_b = g_a * f_g.square(), b_a * f_b.square()
+    g_l, b_l = p_g / (p_g + p_b), p_b / (p_g + p_b)
+    t_l = torch.minimum(t_a, _one_step_reach(g_l))  # phase_matching._matched_step from g_L to t
+    s = _safe_sqrt((1 - t_l) / b_l)
+    u = ((t_l - g_l) / (b_l * (1 + s) * 4 * g_l)).clamp(0, 1)
+    sin_phi = 2 * _safe_sqrt(u * (1 - u))
+    s_re = torch.where(good, (f_g * (s + 2 * u)).unsqueeze(-1), (f_b * s).unsqueeze(-1)).to(row.dtype)
+    s_im = torch.where(good, (f_g * sin_phi).unsqueeze(-1), 0.0).to(row.dtype)
+    return torch.where(active.unsqueeze(-1).unsqueeze(-1), _scale_rows(row, s_re, s_im), row)
+
+
+#: Target schedules whose MatchedQiRL the fused step supports (pure tensor functions of the step).
+MATCHED_SCHEDULES = (TargetProbabilitySchedule, SignedTargetSchedule)
+
+
+def is_matched(algorithm) -> bool:
+    """Exactly ``configs.MatchedQiRL`` (not a subclass) with a schedule of :data:`MATCHED_SCHEDULES`."""
+    return type(algorithm) is MatchedQiRL and type(algorithm.target_schedule) in MATCHED_SCHEDULES
+
+
 def supports(algorithm) -> bool:
-    """Whether the fused step knows ``algorithm``: QiRL with any iteration schedule, TDControl,
-    QLearning. Subclasses that change the reinforcement (e.g. ``configs.MatchedQiRL``) or the
-    updates are not known and run on the readable path: the fused step would silently run the
-    base class's rule instead."""
+    """Whether the fused step knows ``algorithm``: QiRL with any iteration schedule, exactly
+    ``configs.MatchedQiRL`` with a schedule of :data:`MATCHED_SCHEDULES` (shrink on or off),
+    TDControl, QLearning. Other subclasses that change the reinforcement or the updates are not
+    known and run on the readable path: the fused step would silently run another rule."""
+    if is_matched(algorithm):
+        return True
     if isinstance(algorithm, QiRL):
         cls = type(algorithm)
         return all(getattr(cls, m) is getattr(QiRL, m) for m in ("act", "update", "reinforce"))
@@ -167,7 +273,11 @@ class FusedStep:
         self.rows = torch.arange(B, device=mdp.device)
         self.streams = _streams(self.algorithm, mdp)
         self.keys = {s: learner.keys[s] for s in self.streams}
+        self.matched = is_matched(self.algorithm)
         self.consts = phase_constants(hp.phi1, hp.phi2) if isinstance(self.algorithm, QiRL) else {}
+        # Every learner at phi1 = phi2 = pi (the paper's Grover operator): the compiled step uses the
+        # closed form of eq. (12) (grover_real); the eager step keeps the general algebra (bit-exact).
+        self.grover = isinstance(self.algorithm, QiRL) and bool(((hp.phi1 == math.pi) & (hp.phi2 == math.pi)).all())
         self._block, self._block_start = None, -1
         self.compiled = False
         self._fn = self._step
@@ -237,12 +347,29 @@ class FusedStep:
             values.index_put_((self.rows, obs), v + delta_v)
             next_value = torch.where(terminated, 0.0, values[self.rows, next_obs])
             prob = power.gather(-1, action.unsqueeze(-1)).squeeze(-1)
-            iterations = alg.schedule(reward, next_value, prob, hp.k)
-            after = amplify_real(row, power, action, iterations, self.consts)
+            after = self._reinforce(row, power, action, reward, next_value, prob)
             amp.index_put_((flat,), torch.where(active.unsqueeze(-1).unsqueeze(-1), after, row))
         else:
             delta_v = alg.update(tables, hp, obs, action, reward, next_obs, terminated, active)["delta_v"]
         self._bookkeeping(st, active, obs, reward, next_obs, terminated, delta_v)
+
+    def _reinforce(self, row, power, action, reward, next_value, prob) -> torch.Tensor:
+        """The amplification of the gathered rows ``row`` ``[B, A, 2]`` (before the active mask).
+
+        Eager: the complex kernels of the readable rule (bit-exact); compiled: real-layout forms."""
+        alg, hp = self.algorithm, self.learner.hp
+        compiling = torch.compiler.is_compiling()
+        if self.matched:
+            if not compiling:  # MatchedQiRL.reinforce itself, on the complex view of the gathered rows
+                return torch.view_as_real(alg.reinforce(torch.view_as_complex(row), action, reward, next_value, prob, hp)[0])
+            # MatchedQiRL.reinforce's prologue, then its amplification on the real layout
+            prob = prob.to(torch.float64).clamp(0, 1)
+            target = alg.target_schedule(reward, next_value, prob, hp.k).to(torch.float64).clamp(0, 1)
+            return matched_real(row, power, action, target, alg.shrink)
+        iterations = alg.schedule(reward, next_value, prob, hp.k)
+        if compiling and self.grover:
+            return grover_real(row, power, action, iterations)
+        return amplify_real(row, power, action, iterations, self.consts)
 
     def _bookkeeping(self, st, active, obs, reward, next_obs, terminated, delta_v) -> None:
         """The tail of ``TabularLearner.step``, in place."""
@@ -290,5 +417,5 @@ def _compile(fn):
         return fn
 
 
-__all__ = ["BACKENDS", "FusedStep", "amplify_real", "compile_available", "phase_constants", "scales_real", "supports",
-           "RNG_BLOCK"]
+__all__ = ["BACKENDS", "FusedStep", "MATCHED_SCHEDULES", "RNG_BLOCK", "amplify_real", "compile_available", "grover_real",
+           "grover_scales", "is_matched", "matched_real", "phase_constants", "scales_real", "supports"]
