@@ -122,3 +122,46 @@ def test_fast_backends_never_substitute_the_paper_rule_for_matched():
     torch.testing.assert_close(a.tables["amplitudes"], r.tables["amplitudes"])
     paper = TabularLearner(mdp, make_qirl("paper"), hp, 30, 30).run()
     assert not torch.equal(paper.tables["amplitudes"], a.tables["amplitudes"])
+
+
+@pytest.mark.parametrize("method", ["matched", "q_learning"])
+def test_learns_shortest_paths_and_values_on_the_chain(method):
+    """A documented QiRL configuration ("matched") and Q-learning on the 58-state chain: the greedy
+    (most probable) path becomes a shortest path from every start for at least 3 of 4 seeds (the
+    measured failure rate of each configuration is in docs/results-robustness.md: "matched" can
+    lock onto a slightly longer path), and the value estimates on the optimal path approach V* (Q*
+    for Q-learning): their error shrinks with training and ends below 15 % (25 % for Q-learning). (QiRL's V is TD(0) of
+    its own stochastic policy, so it reaches V* only as the policy becomes deterministic.)"""
+    from qirl_torch import QLearning
+
+    mdp = load_markov58()
+    v_star, q_star = value_iteration(mdp, 0.99)
+    algo = make_qirl("matched") if method == "matched" else QLearning(mdp.action_mask)
+    hp = Hyperparameters.grid(eta=[0.1], start_state=[0, 14, 18, 23], seed=range(4))
+    learner = TabularLearner(mdp, algo, hp, 300, max_episode_steps=100)
+    succ = deterministic_successors(mdp)
+
+    def path_error():
+        """Mean relative error of V (or Q of the greedy action) on each learner's V*-optimal path."""
+        errors = []
+        for b in range(hp.batch_size):
+            s = int(hp.start_state[b])
+            while not bool(mdp.terminal[s]):
+                a = int(q_star[s].argmax())
+                est = learner.tables["values"][b, s] if method == "matched" else learner.tables["q"][b, s, a]
+                target = v_star[s] if method == "matched" else q_star[s, a]
+                errors.append(abs(float(est) - float(target)) / abs(float(target)))
+                s = int(succ[s, a])
+        return sum(errors) / len(errors)
+
+    while int(learner.state["episode"].min()) < 100:
+        learner.run(max_steps=100)
+    early = path_error()
+    learner.run()
+    final = path_error()
+    lengths = greedy_path_lengths(succ, mdp.terminal, learner.greedy_actions(), hp.start_state, 40)
+    shortest = torch.tensor([15, 8, 9, 11]).repeat_interleave(4)
+    optimal = (lengths == shortest).reshape(4, 4)
+    assert (optimal.sum(-1) >= 3).all(), lengths
+    bound = 0.15 if method == "matched" else 0.25  # Q-learning's far states converge more slowly at eta = 0.1
+    assert final < early and final < bound, (early, final)
