@@ -34,17 +34,25 @@ DONE_CHECK_EVERY = 64
 
 CHECKPOINT_VERSION = 1
 
-#: Batch size from which ``backend="auto"`` compiles the fused step (docs/benchmarks.md).
-COMPILE_MIN_BATCH = 8192
+#: ``backend="auto"`` compiles the fused step only for runs of at least this many learner-episodes
+#: (B * num_episodes): compilation costs 20-65 s on 2 cores and the compiled step saves roughly
+#: 0.5 us per learner-step over the eager fused one (docs/benchmarks.md), so it pays for itself
+#: only after ~5e7 learner-steps; at >= 10 steps per episode that is 5e6 learner-episodes.
+COMPILE_MIN_WORK = 5_000_000
+
+#: ... and only from this many learners up (below it the per-step Python overhead dominates both).
+COMPILE_MIN_BATCH = 256
 
 
-def choose_backend(algorithm, batch_size: int, device) -> str:
-    """The ``"auto"`` backend: ``"readable"`` for algorithms the fused step does not know,
-    ``"compiled"`` from :data:`COMPILE_MIN_BATCH` learners up when ``torch.compile`` works here
-    (its one-off compilation then pays for itself), else ``"fused"``."""
+def choose_backend(algorithm, batch_size: int, device, num_episodes: int = 1) -> str:
+    """The ``"auto"`` backend: ``"readable"`` for algorithms the fused step does not know;
+    ``"compiled"`` when ``torch.compile`` works here and the run is long enough to amortise the
+    compilation (``batch_size >= COMPILE_MIN_BATCH`` and ``batch_size * num_episodes >=
+    COMPILE_MIN_WORK``); else ``"fused"``. Short runs thus never pay the compile by default;
+    ``backend="compiled"`` asks for it explicitly."""
     if not supports(algorithm):
         return "readable"
-    if batch_size >= COMPILE_MIN_BATCH and compile_available():
+    if batch_size >= COMPILE_MIN_BATCH and batch_size * num_episodes >= COMPILE_MIN_WORK and compile_available():
         return "compiled"
     return "fused"
 
@@ -108,7 +116,7 @@ class TabularLearner:
         self.stop_tolerance = stop_tolerance
         if backend not in BACKENDS + ("auto",):
             raise ValueError(f"backend must be one of {BACKENDS + ('auto',)}, got {backend!r}")
-        self.backend = choose_backend(algorithm, self.hp.batch_size, mdp.device) if backend == "auto" else backend
+        self.backend = choose_backend(algorithm, self.hp.batch_size, mdp.device, num_episodes) if backend == "auto" else backend
         if not supports(algorithm):
             self.backend = "readable"
         self._fused = None

@@ -8,17 +8,25 @@ import torch
 from conftest import random_mdp, small_chain
 from qirl_torch import GroverCap, Hyperparameters, MaxClamp, PaperSchedule, QiRL, QLearning, TabularLearner, TDControl
 from qirl_torch import TruncatedSchedule
-from qirl_torch.fast import FusedStep, amplify_real, compile_available, phase_constants
-from qirl_torch.learner import COMPILE_MIN_BATCH, choose_backend
-from qirl_torch.operator import _amplify
+from qirl_torch.configs import MatchedQiRL, make_qirl
+from qirl_torch.fast import (FusedStep, amplify_real, compile_available, grover_real, grover_scales, matched_real,
+                             phase_constants, supports)
+from qirl_torch.learner import COMPILE_MIN_WORK, choose_backend
+from qirl_torch.operator import _amplify, amplification_scales
+from qirl_torch.phase_matching import ShrinkProbabilitySchedule, SignedTargetSchedule, TargetProbabilitySchedule
 
 SCHEDULES = {"paper": PaperSchedule(), "truncated": TruncatedSchedule(), "grover_cap": GroverCap(TruncatedSchedule()),
              "max_clamp": MaxClamp(PaperSchedule(), 2)}
 
 
+MATCHED = ("matched", "matched+shrink", "matched-soft")
+
+
 def make(name, mdp, dtype=torch.complex64):
     if name in SCHEDULES:
         return QiRL(SCHEDULES[name], dtype=dtype)
+    if name in MATCHED:
+        return make_qirl(name, dtype=dtype)
     kind, selection = name.split(":")
     return TDControl(mdp, selection) if kind == "td" else QLearning(mdp.action_mask, selection)
 
@@ -41,7 +49,7 @@ def assert_same_run(a, b, exact=True, atol=1e-6, total_steps=True):
             torch.testing.assert_close(a.tables[key], b.tables[key], atol=atol, rtol=0, msg=key)
 
 
-NAMES = list(SCHEDULES) + ["td:epsilon_greedy", "td:boltzmann", "q:epsilon_greedy", "q:boltzmann"]
+NAMES = list(SCHEDULES) + list(MATCHED) + ["td:epsilon_greedy", "td:boltzmann", "q:epsilon_greedy", "q:boltzmann"]
 
 
 @pytest.mark.parametrize("name", NAMES)
@@ -49,18 +57,43 @@ NAMES = list(SCHEDULES) + ["td:epsilon_greedy", "td:boltzmann", "q:epsilon_greed
 def test_fused_equals_readable_bit_for_bit(name, mdp_kind):
     mdp = small_chain() if mdp_kind == "chain" else random_mdp(seed=5)
     hp = hparams()
-    runs = [TabularLearner(mdp, make(name, mdp), hp, 30, 25, backend=be).run() for be in ("readable", "fused")]
+    episodes = 12 if mdp_kind == "chain" else 30  # the stochastic MDP's episodes are short
+    learners = [TabularLearner(mdp, make(name, mdp), hp, episodes, 25, backend=be) for be in ("readable", "fused")]
+    assert learners[1].backend == "fused"
+    runs = [learner.run() for learner in learners]
     assert runs[0].total_steps > 100
     assert_same_run(*runs)
+
+
+def test_matched_schedules_and_shrink_flags_bit_for_bit():
+    """MatchedQiRL with each supported schedule type and shrink on/off, one learner set each."""
+    mdp = random_mdp(seed=3)
+    hp = hparams(6)
+    for alg in (MatchedQiRL(SignedTargetSchedule(k=0.3, kappa_max=0.9, shrink_kappa_max=0.7), shrink=False),
+                MatchedQiRL(TargetProbabilitySchedule(kappa_max=0.8), shrink=True)):
+        runs = [TabularLearner(mdp, alg, hp, 10, 25, backend=be).run() for be in ("readable", "fused")]
+        assert_same_run(*runs)
+
+
+def test_support_rule_is_explicit():
+    """Only exactly MatchedQiRL with a known schedule type is fused; anything else stays readable."""
+    class Other(MatchedQiRL):
+        def reinforce(self, rows, action, reward, next_value, prob, hp):
+            return rows, torch.zeros_like(action)
+
+    assert supports(make_qirl("matched")) and supports(make_qirl("matched+shrink"))
+    for alg in (Other(), MatchedQiRL(ShrinkProbabilitySchedule()), MatchedQiRL(lambda r, v, p, k: p)):
+        assert not supports(alg)
+        assert TabularLearner(small_chain(), alg, Hyperparameters.create(2), 3, backend="fused").backend == "readable"
 
 
 def test_fused_equals_readable_complex128_float64_and_stopping_rule():
     mdp = random_mdp(seed=2)
     hp = hparams(5)
     kw = dict(value_dtype=torch.float64, stop_tolerance=0.05)
-    runs = [TabularLearner(mdp, QiRL(dtype=torch.complex128), hp, 60, 20, backend=be, **kw).run()
-            for be in ("readable", "fused")]
-    assert_same_run(*runs, exact=False, atol=1e-12)  # records exact; complex128 rows to 1e-12
+    for alg in (QiRL(dtype=torch.complex128), make_qirl("matched+shrink", dtype=torch.complex128)):
+        runs = [TabularLearner(mdp, alg, hp, 40, 20, backend=be, **kw).run() for be in ("readable", "fused")]
+        assert_same_run(*runs, exact=False, atol=1e-12)  # records exact; complex128 rows to 1e-12
 
 
 def test_readable_then_fused_continues_exactly():
@@ -99,31 +132,105 @@ def test_amplify_real_equals_amplify(dtype):
         assert (out == ref).all(-1).float().mean() > 0.99
 
 
+def _random_rows(n, a, dtype, g):
+    """Normalised rows with zeros, chosen probabilities near 1 and near 0, and exact g = 0 / g = 1 rows."""
+    rows = torch.randn(n, a, dtype=dtype, generator=g)
+    rows = torch.where(torch.rand(n, a, generator=g) < 0.2, 0, rows)
+    rows[:, 0] += 0.1
+    rows[: n // 3, 1] *= 50
+    rows[n // 3: n // 2, 1] *= 1e-3
+    rows[-10:, 2:] = 0
+    rows[-5:, 1] = 0
+    rows = rows / rows.abs().square().sum(-1, keepdim=True).sqrt()
+    action = torch.randint(0, a, (n,), generator=g)
+    action[: n // 2] = 1
+    action[-10:] = 0  # g = 1 exactly (rows[-10:-5]) or close
+    action[-5:] = 1  # g = 0 exactly
+    return rows, action
+
+
+def test_grover_scales_limits_and_closed_form():
+    """eq. (12) against the general 2x2 algebra at phi1 = phi2 = pi, including g = 0 and g = 1."""
+    g = torch.tensor([0.0, 1e-12, 0.1, 0.25, 0.5, 0.9, 1 - 1e-12, 1.0], dtype=torch.float64).repeat_interleave(4)
+    L = torch.tensor([0, 1, 2, 7], dtype=torch.int64).repeat(8)
+    pi = torch.full_like(g, math.pi)
+    ref_g, ref_b = amplification_scales(g, 1 - g, L, pi, pi)
+    f_g, f_b = grover_scales(g, 1 - g, L)
+    ok_g, ok_b = g > 0, g < 1  # f_g multiplies Phi_g = 0 where g = 0, f_b Phi_b = 0 where g = 1
+    torch.testing.assert_close(f_g[ok_g], ref_g.real[ok_g], rtol=1e-9, atol=1e-9)
+    torch.testing.assert_close(f_b[ok_b], ref_b.real[ok_b], rtol=1e-9, atol=1e-9)
+    assert ref_g.imag.abs().max() < 1e-9 and ref_b.imag.abs().max() < 1e-9
+    assert torch.equal(f_g[g == 1], (-1.0) ** L[g == 1].double())
+
+
+@pytest.mark.parametrize("dtype", [torch.complex64, torch.complex128])
+def test_real_layout_grover_and_matched_equal_complex_code(dtype):
+    """grover_real / matched_real (the compiled step's forms, run eagerly) against the readable rules."""
+    g = torch.Generator().manual_seed(1)
+    n, a = 3000, 5
+    rows, action = _random_rows(n, a, dtype, g)
+    # complex128: rows with g ~ 1e-8 take L ~ 10^3 Grover iterations, which scale the float64 rounding of
+    # the angle (the two codes compute it by different formulas) by ~L, and at g = 1/4, t = 1 (a
+    # documented phase discontinuity of phase_matching) the relative phase differs by 6e-7 while the
+    # probabilities agree to 1e-15: the amplitudes are checked at 1e-6, their moduli at 1e-12
+    atol = 1e-6
+    r = torch.view_as_real(rows)
+    power = r[..., 0].square() + r[..., 1].square()
+    L = torch.randint(0, 12, (n,), generator=g)
+    pi = torch.full((n,), math.pi, dtype=torch.float64)
+    out = torch.view_as_complex(grover_real(r, power, action, L).contiguous())
+    torch.testing.assert_close(out, _amplify(rows, action, L, pi, pi), atol=1e-6 if dtype == torch.complex64 else 1e-13,
+                               rtol=0)
+    hp = Hyperparameters.create(n, k=torch.rand(n, generator=g) * 0.5)
+    reward, next_value = torch.randn(n, generator=g) * 30, torch.randn(n, generator=g) * 10
+    prob = power.gather(-1, action.unsqueeze(-1)).squeeze(-1)
+    for name in MATCHED:
+        alg = make_qirl(name, dtype=dtype)
+        ref, changed = alg.reinforce(rows, action, reward, next_value, prob, hp)
+        assert changed.float().mean() > 0.3  # many rows amplified or shrunk, some with Grover iterations
+        target = alg.target_schedule(reward, next_value, prob.double().clamp(0, 1), hp.k).double().clamp(0, 1)
+        out = torch.view_as_complex(matched_real(r, power, action, target, alg.shrink).contiguous())
+        torch.testing.assert_close(out, ref, atol=atol, rtol=0, msg=name)
+        torch.testing.assert_close(out.abs(), ref.abs(), atol=1e-6 if dtype == torch.complex64 else 1e-12, rtol=0)
+
+
 def test_backend_choice_and_errors():
     mdp = small_chain()
     assert choose_backend(QiRL(), 8, mdp.device) == "fused"
+    assert choose_backend(make_qirl("matched"), 8, mdp.device) == "fused"
     assert choose_backend(object(), 8, mdp.device) == "readable"
+    big = 4 * COMPILE_MIN_WORK // 3000  # a Fig. 4-sized run: thousands of learners x 3000 episodes
+    assert choose_backend(QiRL(), big, mdp.device, num_episodes=1) == "fused"  # short: no compile by default
     expected = "compiled" if compile_available() else "fused"
-    assert choose_backend(QiRL(), COMPILE_MIN_BATCH, mdp.device) == expected
+    assert choose_backend(QiRL(), big, mdp.device, num_episodes=3000) == expected
     with pytest.raises(ValueError, match="backend must be one of"):
         TabularLearner(mdp, QiRL(), Hyperparameters.create(1), 5, backend="fast")
     with pytest.raises(TypeError, match="does not support"):
         FusedStep(_FakeLearner())
     hp = Hyperparameters.create(2, phi1=math.pi, phi2=math.pi)
     assert TabularLearner(mdp, QiRL(), hp, 5).backend == "fused"
+    assert TabularLearner(mdp, make_qirl(), hp, 5).backend == "fused"  # the default configuration
 
 
 class _FakeLearner:
     algorithm = object()
 
 
+COMPILED_CASES = {  # each compiles once (~10-30 s on 2 cores); together they cover every compiled form
+    "paper+cap, per-learner phases (general 2x2 algebra)": (lambda: QiRL(GroverCap(PaperSchedule())), True),
+    "matched+shrink (matched_real), phases pi (grover_real unused)": (lambda: make_qirl("matched+shrink"), False),
+}
+
+
 @pytest.mark.skipif(not compile_available(), reason="torch.compile needs a C++ compiler (g++/clang++) for Inductor")
-def test_compiled_step_matches_readable():
-    """One small compiled run (compilation takes ~10-40 s on 2 cores): QiRL with per-learner phases."""
+@pytest.mark.parametrize("case", list(COMPILED_CASES))
+def test_compiled_step_matches_readable(case):
+    make_alg, general_phases = COMPILED_CASES[case]
     mdp = small_chain()
-    hp = hparams(8)
-    ref = TabularLearner(mdp, QiRL(GroverCap(PaperSchedule())), hp, 12, 20, backend="readable").run()
-    learner = TabularLearner(mdp, QiRL(GroverCap(PaperSchedule())), hp, 12, 20, backend="compiled")
+    hp = hparams(8) if general_phases else Hyperparameters.create(8, eta=0.3, k=0.3, seed=torch.arange(8) + 3,
+                                                                  start_state=torch.arange(8) % 3)
+    ref = TabularLearner(mdp, make_alg(), hp, 12, 20, backend="readable").run()
+    learner = TabularLearner(mdp, make_alg(), hp, 12, 20, backend="compiled")
     res = learner.run()
-    assert learner._fused.compiled
+    assert learner._fused.compiled and learner._fused.grover == (not general_phases)
     assert_same_run(ref, res, exact=False)
