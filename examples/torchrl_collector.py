@@ -1,6 +1,6 @@
 """QiRL in a TorchRL training loop on the 58-state chain of Sec. IV-B (Dong et al. 2012).
 
-Run: python examples/torchrl_collector.py [--frames 40000] [--learners 16]
+Run: python examples/torchrl_collector.py [--frames 80000] [--learners 16]
 """
 
 import argparse
@@ -9,12 +9,13 @@ import torch
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from qirl_envs import MARKOV58_GOAL, MARKOV58_STARTS, TabularEnv, load_markov58
-from qirl_torch import Hyperparameters, QiRL
+from qirl_torch import Hyperparameters
+from qirl_torch.configs import make_qirl
 from qirl_torch.torchrl import LearnerTables, TabularUpdate, log_metrics, make_collector, make_logger, qirl_policy
 
 parser = argparse.ArgumentParser(description=__doc__)
 parser.add_argument("--learners", type=int, default=16, help="independent learners (env batch size B)")
-parser.add_argument("--frames", type=int, default=40_000, help="total transitions over all learners")
+parser.add_argument("--frames", type=int, default=80_000, help="total transitions over all learners")
 parser.add_argument("--log-dir", default="runs", help="CSV logs go here")
 args = parser.parse_args()
 torch.set_num_threads(1)
@@ -25,11 +26,13 @@ mdp = load_markov58()
 starts = torch.tensor(MARKOV58_STARTS).repeat(B // 4 + 1)[:B]
 env = TabularEnv(mdp, B, start_states=starts, max_episode_steps=200)
 
-# 2. Hyperparameters (the paper's gamma = 0.99, k = 0.01; eta = 0.05), one seed per learner.
-hp = Hyperparameters.create(B, eta=0.05, gamma=0.99, k=0.01, seed=torch.arange(B))
+# 2. Hyperparameters (the paper's gamma = 0.99, k = 0.01; eta = 0.1), one seed per learner.
+hp = Hyperparameters.create(B, eta=0.1, gamma=0.99, k=0.01, seed=torch.arange(B))
 
-# 3. The modules: tables (buffers), the policy (measurement, eq. 7), the update (eq. 13 + Q^L).
-tables = LearnerTables(QiRL(), mdp.action_mask, num_learners=B)
+# 3. The modules: tables (buffers), the policy (measurement, eq. 7), the update (eq. 13, then
+#    amplification). "matched" is phase-matched amplification, the library's default configuration;
+#    make_qirl("paper") is the paper's exact rule, which does not learn this chain (docs/results-markov58.md).
+tables = LearnerTables(make_qirl("matched"), mdp.action_mask, num_learners=B)
 policy = qirl_policy(tables, hp, env=env)
 update = TabularUpdate(tables, hp)
 
