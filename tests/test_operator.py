@@ -169,8 +169,9 @@ def test_leading_batch_dims():
 
 
 def test_norm_does_not_drift_complex64():
-    """Successive amplifications renormalise: the norm error does not accumulate."""
+    """Successive amplifications renormalise: the norm error does not accumulate.
+    (10^4 updates here; benchmarks/norm_drift.py runs the full 10^6.)"""
     row = random_rows(1, 5, 4, dtype=torch.complex64)[0]
-    for i in range(20_000):
+    for i in range(10_000):
         row = amplify(row, torch.tensor(i % 5), 1 + i % 4, 0.5 + (i % 7) * 0.35, math.pi - (i % 5) * 0.4)
     assert abs(float(row.abs().square().sum()) - 1) < 1e-5
