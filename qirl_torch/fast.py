@@ -130,11 +130,28 @@ def amplify_real(row: torch.Tensor, power: torch.Tensor, action: torch.Tensor, i
         out = torch.view_as_complex(row) * torch.complex(s_re, s_im)
         norm = (out.real.square() + out.imag.square()).sum(-1, keepdim=True).sqrt()
         return torch.view_as_real(out / norm)
-    ar, ai = row[..., 0], row[..., 1]
-    out_re, out_im = _cmul(ar, ai, s_re, s_im)
-    norm = (out_re.square() + out_im.square()).sum(-1, keepdim=True).sqrt()
-    inv = 1 / norm  # complex / real in ATen is (re, im) * (1 / norm)
-    return torch.stack((out_re * inv, out_im * inv), -1)
+    hit = [action == a for a in range(A)]
+    d = row.dtype
+    return _scale_columns(row, hit, (fg_re.to(d), fg_im.to(d)), (fb_re.to(d), fb_im.to(d)))
+
+
+def sample_columns(power: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+    """:func:`qirl_torch.amplitudes.sample_categorical` with the action dimension unrolled (for
+    ``torch.compile``, where ``cumsum`` is not generated code): ``power`` ``[B, A]``, ``u`` ``[B]``;
+    returns int64 ``[B]``. The float64 running sums are added in the order ``cumsum`` adds them,
+    so the draws are the same (checked in tests/test_fast.py)."""
+    A = power.shape[-1]
+    cols = [power[:, a].to(torch.float64) for a in range(A)]
+    cdf = [cols[0]]
+    for a in range(1, A):
+        cdf.append(cdf[-1] + cols[a])
+    threshold = u.to(torch.float64) * cdf[-1]
+    index = torch.zeros_like(u, dtype=torch.int64)
+    last = torch.full_like(index, -1)
+    for a in range(A):
+        index = index + (cdf[a] <= threshold).to(torch.int64)
+        last = torch.where(power[:, a] > 0, a, last)
+    return torch.minimum(index, last)
 
 
 def grover_scales(g: torch.Tensor, b: torch.Tensor, iterations: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -167,28 +184,44 @@ def _good_probability(power: torch.Tensor, good: torch.Tensor) -> tuple[torch.Te
     return g_raw / total, (total - g_raw).clamp_min(0) / total
 
 
-def _scale_rows(row: torch.Tensor, s_re: torch.Tensor, s_im: torch.Tensor | None) -> torch.Tensor:
-    """row * (s_re + i s_im), renormalised: ``row`` ``[B, A, 2]``, scales ``[B, A]`` of its dtype
-    (``s_im`` None: a real scale, two products per entry instead of a complex product)."""
-    ar, ai = row[..., 0], row[..., 1]
-    if s_im is None:
-        out_re, out_im = ar * s_re, ai * s_re
-    else:
-        out_re, out_im = _cmul(ar, ai, s_re, s_im)
-    inv = 1 / (out_re.square() + out_im.square()).sum(-1, keepdim=True).sqrt()
-    return torch.stack((out_re * inv, out_im * inv), -1)
+def _scale_columns(row: torch.Tensor, good: list, f_g: tuple, f_b: tuple) -> torch.Tensor:
+    """Each row times f_g on its good entries and f_b on the others, renormalised, with the small
+    action dimension unrolled: ``row`` ``[B, A, 2]``; ``good`` A bool columns ``[B]``; ``f_g``, ``f_b``
+    (re, im) pairs of per-row factors ``[B]`` in the row's dtype, im None for a real factor. Returns
+    ``[B, A, 2]``. Written for ``torch.compile``: on ``[B, A]`` broadcasts Inductor recomputed the
+    per-row factors (atan2, sin, cos in float64) for every entry in scalar code, 3-9x slower
+    (docs/benchmarks.md); on columns it vectorises over rows and evaluates them once."""
+    cols = []
+    norm_sq = None
+    for a, hit in enumerate(good):
+        s_re = torch.where(hit, f_g[0], f_b[0])
+        ar, ai = row[:, a, 0], row[:, a, 1]
+        if f_g[1] is None and f_b[1] is None:
+            re, im = ar * s_re, ai * s_re
+        else:
+            zero = torch.zeros_like(s_re)
+            s_im = torch.where(hit, zero if f_g[1] is None else f_g[1], zero if f_b[1] is None else f_b[1])
+            re, im = _cmul(ar, ai, s_re, s_im)
+        sq = re.square() + im.square()
+        norm_sq = sq if norm_sq is None else norm_sq + sq
+        cols.append((re, im))
+    inv = 1 / norm_sq.sqrt()  # complex / real in ATen is (re, im) * (1 / norm)
+    return torch.stack([torch.stack((re * inv, im * inv), -1) for re, im in cols], 1)
 
 
 def grover_real(row: torch.Tensor, power: torch.Tensor, action: torch.Tensor, iterations: torch.Tensor) -> torch.Tensor:
     """``operator._amplify(rows, action, L, pi, pi)`` on a real layout with :func:`grover_scales`:
     ``row`` float ``[B, A, 2]``, ``power`` its ``|alpha|^2`` ``[B, A]``, ``action``, ``iterations``
     int ``[B]``. Returns the new rows ``[B, A, 2]``, normalised. Agrees with the complex operator to
-    a few float32 ulps (not bit for bit: other float64 formulas). Meant for ``torch.compile``."""
-    chosen = torch.arange(row.shape[-2], device=row.device) == action.unsqueeze(-1)
-    g, b = _good_probability(power, chosen)
+    a few float32 ulps (not bit for bit: other float64 formulas). Meant for ``torch.compile``
+    (:func:`_scale_columns`)."""
+    A = row.shape[-2]
+    # g from float32 sums in the operator's order (rows with g near 1 and large L are ill-conditioned:
+    # a last-bit change of b is amplified ~L / b times)
+    g, b = _good_probability(power, torch.arange(A, device=row.device) == action.unsqueeze(-1))
     f_g, f_b = grover_scales(g, b, iterations)
-    scale = torch.where(chosen, f_g.unsqueeze(-1), f_b.unsqueeze(-1)).to(row.dtype)
-    return _scale_rows(row, scale, None)
+    hit = [action == a for a in range(A)]
+    return _scale_columns(row, hit, (f_g.to(row.dtype), None), (f_b.to(row.dtype), None))
 
 
 def matched_real(row: torch.Tensor, power: torch.Tensor, action: torch.Tensor, target: torch.Tensor, shrink: bool,
@@ -223,9 +256,10 @@ def matched_real(row: torch.Tensor, power: torch.Tensor, action: torch.Tensor, t
     s = _safe_sqrt((1 - t_l) / b_l)
     u = ((t_l - g_l) / (b_l * (1 + s) * 4 * g_l)).clamp(0, 1)
     sin_phi = 2 * _safe_sqrt(u * (1 - u))
-    s_re = torch.where(good, (f_g * (s + 2 * u)).unsqueeze(-1), (f_b * s).unsqueeze(-1)).to(row.dtype)
-    s_im = torch.where(good, (f_g * sin_phi).unsqueeze(-1), 0.0).to(row.dtype)
-    return torch.where(active.unsqueeze(-1).unsqueeze(-1), _scale_rows(row, s_re, s_im), row)
+    d = row.dtype
+    good_cols = [good[:, a] for a in range(row.shape[-2])]
+    out = _scale_columns(row, good_cols, ((f_g * (s + 2 * u)).to(d), (f_g * sin_phi).to(d)), ((f_b * s).to(d), None))
+    return torch.where(active.unsqueeze(-1).unsqueeze(-1), out, row)
 
 
 #: Target schedules whose MatchedQiRL the fused step supports (pure tensor functions of the step).
@@ -334,7 +368,8 @@ class FusedStep:
             amp = tables["amplitudes"]
             row = amp[flat]  # [B, A, 2]
             power = row[..., 0].square() + row[..., 1].square()
-            action = sample_categorical(power, u[rng.STREAM_ACTION])
+            sample = sample_columns if torch.compiler.is_compiling() else sample_categorical
+            action = sample(power, u[rng.STREAM_ACTION])
         else:
             action = alg.act(tables, hp, obs, lambda s: u[s])
         next_obs, reward, terminated = _mdp_step(mdp, obs, action, u.get(rng.STREAM_TRANSITION))
@@ -407,15 +442,16 @@ def compile_available() -> bool:
     return any(shutil.which(cxx) for cxx in ("g++", "c++", "clang++"))
 
 
-def _compile(fn):
-    """``torch.compile(fn, dynamic=False)``, or ``fn`` itself when compilation is unavailable."""
+def _compile(fn, dynamic: bool = False):
+    """``torch.compile(fn, dynamic=dynamic)``, or ``fn`` itself when compilation is unavailable."""
     if not compile_available():
         return fn
     try:
-        return torch.compile(fn, dynamic=False, fullgraph=False)
+        return torch.compile(fn, dynamic=dynamic, fullgraph=False)
     except Exception:  # noqa: BLE001
         return fn
 
 
 __all__ = ["BACKENDS", "FusedStep", "MATCHED_SCHEDULES", "RNG_BLOCK", "amplify_real", "compile_available", "grover_real",
-           "grover_scales", "is_matched", "matched_real", "phase_constants", "scales_real", "supports"]
+           "grover_scales", "is_matched", "matched_real", "phase_constants", "sample_columns", "scales_real",
+           "supports"]

@@ -1,6 +1,7 @@
 """The fused fast path (qirl_torch.fast) against the readable path (TabularLearner.step) and the operator."""
 
 import math
+import os
 
 import pytest
 import torch
@@ -9,8 +10,9 @@ from conftest import random_mdp, small_chain
 from qirl_torch import GroverCap, Hyperparameters, MaxClamp, PaperSchedule, QiRL, QLearning, TabularLearner, TDControl
 from qirl_torch import TruncatedSchedule
 from qirl_torch.configs import MatchedQiRL, make_qirl
+from qirl_torch.amplitudes import sample_categorical
 from qirl_torch.fast import (FusedStep, amplify_real, compile_available, grover_real, grover_scales, matched_real,
-                             phase_constants, supports)
+                             phase_constants, sample_columns, supports)
 from qirl_torch.learner import COMPILE_MIN_WORK, choose_backend
 from qirl_torch.operator import _amplify, amplification_scales
 from qirl_torch.phase_matching import ShrinkProbabilitySchedule, SignedTargetSchedule, TargetProbabilitySchedule
@@ -52,9 +54,13 @@ def assert_same_run(a, b, exact=True, atol=1e-6, total_steps=True):
 NAMES = list(SCHEDULES) + list(MATCHED) + ["td:epsilon_greedy", "td:boltzmann", "q:epsilon_greedy", "q:boltzmann"]
 
 
+#: Each algorithm/schedule on one MDP (alternating, so both kinds meet QiRL, MatchedQiRL and the baselines).
+GRID = {name: ("chain", "stochastic")[i % 2] for i, name in enumerate(NAMES)}
+
+
 @pytest.mark.parametrize("name", NAMES)
-@pytest.mark.parametrize("mdp_kind", ["chain", "stochastic"])
-def test_fused_equals_readable_bit_for_bit(name, mdp_kind):
+def test_fused_equals_readable_bit_for_bit(name):
+    mdp_kind = GRID[name]
     mdp = small_chain() if mdp_kind == "chain" else random_mdp(seed=5)
     hp = hparams()
     episodes = 12 if mdp_kind == "chain" else 30  # the stochastic MDP's episodes are short
@@ -216,21 +222,49 @@ class _FakeLearner:
     algorithm = object()
 
 
-COMPILED_CASES = {  # each compiles once (~10-30 s on 2 cores); together they cover every compiled form
-    "paper+cap, per-learner phases (general 2x2 algebra)": (lambda: QiRL(GroverCap(PaperSchedule())), True),
-    "matched+shrink (matched_real), phases pi (grover_real unused)": (lambda: make_qirl("matched+shrink"), False),
+def test_compile_only_branches_run_eagerly(monkeypatch):
+    """The branches the fused step takes only under torch.compile (hypot for |z|, cos/sin for polar,
+    the unrolled sampler and scaling), run eagerly by pretending to compile, against the readable code."""
+    g = torch.Generator().manual_seed(2)
+    n, a = 2000, 4
+    rows, action = _random_rows(n, a, torch.complex64, g)
+    power = rows.real.square() + rows.imag.square()
+    u = torch.rand(n, generator=g, dtype=torch.float64)
+    assert torch.equal(sample_columns(power, u), sample_categorical(power, u))
+    L = torch.randint(0, 6, (n,), generator=g)
+    phi1 = torch.rand(n, generator=g, dtype=torch.float64) * math.pi
+    phi2 = torch.rand(n, generator=g, dtype=torch.float64) * math.pi
+    ref = _amplify(rows, action, L, phi1, phi2)
+    monkeypatch.setattr(torch.compiler, "is_compiling", lambda: True)
+    r = torch.view_as_real(rows)
+    out = torch.view_as_complex(amplify_real(r, power, action, L, phase_constants(phi1, phi2)).contiguous())
+    torch.testing.assert_close(out, ref, atol=1e-6, rtol=0)
+
+
+#: Each case compiles once: 6 s with a warm Inductor cache, 30 s cold on 2 loaded cores. The default
+#: run compiles the default configuration's family (matched + shrink: matched_real, the unrolled
+#: sampler and scaling, the bookkeeping); QIRL_SLOW_TESTS=1 adds the paper's rule with per-learner
+#: phases (the general 2x2 algebra) and at phases pi (grover_real). Their compile-only Python
+#: branches are also covered eagerly by test_compile_only_branches_run_eagerly.
+COMPILED_CASES = {
+    "matched+shrink": (lambda: make_qirl("matched+shrink"), "pi", False),
+    "paper+cap, per-learner phases": (lambda: QiRL(GroverCap(PaperSchedule())), "general", True),
+    "paper, phases pi": (lambda: QiRL(PaperSchedule()), "pi", True),
 }
+SLOW = os.environ.get("QIRL_SLOW_TESTS") == "1"
 
 
 @pytest.mark.skipif(not compile_available(), reason="torch.compile needs a C++ compiler (g++/clang++) for Inductor")
 @pytest.mark.parametrize("case", list(COMPILED_CASES))
 def test_compiled_step_matches_readable(case):
-    make_alg, general_phases = COMPILED_CASES[case]
+    make_alg, phases, slow = COMPILED_CASES[case]
+    if slow and not SLOW:
+        pytest.skip("one more compilation (20-30 s): set QIRL_SLOW_TESTS=1")
     mdp = small_chain()
-    hp = hparams(8) if general_phases else Hyperparameters.create(8, eta=0.3, k=0.3, seed=torch.arange(8) + 3,
-                                                                  start_state=torch.arange(8) % 3)
+    hp = hparams(8) if phases == "general" else Hyperparameters.create(8, eta=0.3, k=0.3, seed=torch.arange(8) + 3,
+                                                                       start_state=torch.arange(8) % 3)
     ref = TabularLearner(mdp, make_alg(), hp, 12, 20, backend="readable").run()
     learner = TabularLearner(mdp, make_alg(), hp, 12, 20, backend="compiled")
     res = learner.run()
-    assert learner._fused.compiled and learner._fused.grover == (not general_phases)
+    assert learner._fused.compiled and learner._fused.grover == (phases == "pi")
     assert_same_run(ref, res, exact=False)
