@@ -44,7 +44,7 @@ BASELINES = ("td-egreedy", "td-boltzmann", "q-egreedy", "q-boltzmann")
 
 def parse_args():
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--quick", action="store_true", help="markov58 + 2 random graphs, 3 rates, 10 seeds, 500 episodes")
+    p.add_argument("--quick", action="store_true", help="markov58 + 1 random graph, 2 rates, 8 seeds, 400 episodes")
     p.add_argument("--graphs", type=int, default=None, help="random graphs besides markov58 (default 20)")
     p.add_argument("--seeds", type=int, default=None, help="seeds per setting (default 100)")
     p.add_argument("--episodes", type=int, default=None, help="episodes per run (default 2000)")
@@ -69,11 +69,11 @@ def make_algorithm(name, mdp):
 def main():
     args = parse_args()
     torch.set_num_threads(max(1, torch.get_num_threads()))
-    n_graphs = args.graphs if args.graphs is not None else (2 if args.quick else 20)
-    seeds = args.seeds or (10 if args.quick else 100)
-    episodes = args.episodes or (500 if args.quick else 2000)
+    n_graphs = args.graphs if args.graphs is not None else (1 if args.quick else 20)
+    seeds = args.seeds or (8 if args.quick else 100)
+    episodes = args.episodes or (400 if args.quick else 2000)
     etas = [float(e) for e in args.etas.split(",")] if args.etas else \
-        ([0.01, 0.05, 0.12] if args.quick else [round(0.01 * i, 2) for i in range(1, 13)])
+        ([0.03, 0.12] if args.quick else [round(0.01 * i, 2) for i in range(1, 13)])
     methods = args.methods.split(",")
     os.makedirs(args.out, exist_ok=True)
     graphs = [("markov58", load_markov58())] + [
@@ -89,7 +89,8 @@ def main():
     for gname, mdp in graphs:
         for m in methods:
             # the paper's rule traps many learners in long episodes: the compiled step pays for itself there
-            backend = "compiled" if m in ("paper", "paper+cap") else "auto"
+            # (not in --quick mode, where the one-off compilation would cost more than it saves)
+            backend = "compiled" if m in ("paper", "paper+cap") and not args.quick else "auto"
             res = run_study(mdp, make_algorithm(m, mdp), hp, episodes, max_episode_steps=args.max_episode_steps,
                             eval_every=100, backend=backend)
             settled = res.settled_episode.reshape(shape).numpy()

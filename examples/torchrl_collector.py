@@ -30,7 +30,7 @@ env = TabularEnv(mdp, B, start_states=starts, max_episode_steps=200)
 hp = Hyperparameters.create(B, eta=0.1, gamma=0.99, k=0.01, seed=torch.arange(B))
 
 # 3. The modules: tables (buffers), the policy (measurement, eq. 7), the update (eq. 13, then
-#    amplification). "matched" is phase-matched amplification, the library's default configuration;
+#    amplification). "matched" is phase-matched amplification (see docs/algorithm.md);
 #    make_qirl("paper") is the paper's exact rule, which does not learn this chain (docs/results-markov58.md).
 tables = LearnerTables(make_qirl("matched"), mdp.action_mask, num_learners=B)
 policy = qirl_policy(tables, hp, env=env)

@@ -63,7 +63,7 @@ class MatchedQiRL(QiRL):
 CONFIGURATIONS = ("paper", "paper+cap", "matched", "matched+shrink", "matched-soft")
 
 #: The library's default configuration (the evidence is in docs/results-robustness.md).
-DEFAULT_CONFIGURATION = "matched"
+DEFAULT_CONFIGURATION = "matched+shrink"
 
 
 def make_qirl(name: str = DEFAULT_CONFIGURATION, dtype: torch.dtype = torch.complex64) -> QiRL:
