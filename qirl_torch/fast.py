@@ -161,9 +161,10 @@ def grover_scales(g: torch.Tensor, b: torch.Tensor, iterations: torch.Tensor) ->
 
     sin(theta) = sqrt(g), cos(theta) = sqrt(b), theta = atan2(sqrt g, sqrt b) (no asin, so g near 1
     loses nothing). Equal to :func:`qirl_torch.operator.amplification_scales` at phi1 = phi2 = pi
-    (whose factors carry imaginary parts of 1e-16 from e^{i pi}) to float64 rounding. The limits:
-    g = 0 gives f_g = 2L + 1 (times Phi_g = 0), f_b = 1; g = 1 gives f_g = (-1)^L = sin((2L+1) pi/2),
-    f_b = 1 (times Phi_b = 0). The two divisions are guarded rather than removed: a division-free
+    (whose factors carry imaginary parts of 1e-16 from e^{i pi}) to float64 rounding. The limits,
+    as the general form takes them: g = 0 gives f_g = 2L + 1, f_b = 1; g = 1 gives f_g = (-1)^L and
+    f_b = (-1)^L (2L + 1). They matter: g and b come from float32 sums, so b = 0 (or g = 0) is
+    computed for rows whose other entries are tiny but not zero. The two divisions are guarded rather than removed: a division-free
     form scaled by sqrt(g b) would underflow the renormalisation for float32 rows with g < 1e-30.
     One atan2, one sin, one cos and two sqrt per row, against atan2, 3 sin/cos, 3 polar and the
     complex 2x2 algebra of the general form. ``g``, ``b`` float64 ``[B]`` (g + b = 1), ``iterations``
@@ -172,7 +173,8 @@ def grover_scales(g: torch.Tensor, b: torch.Tensor, iterations: torch.Tensor) ->
     odd = 2 * iterations.to(torch.float64) + 1
     angle = odd * torch.atan2(sg, sb)
     f_g = torch.where(sg > 0, torch.sin(angle) / torch.where(sg > 0, sg, 1.0), odd)
-    f_b = torch.where(sb > 0, torch.cos(angle) / torch.where(sb > 0, sb, 1.0), 1.0)
+    sign = 1 - 2 * torch.remainder(iterations, 2).to(torch.float64)  # (-1)^L
+    f_b = torch.where(sb > 0, torch.cos(angle) / torch.where(sb > 0, sb, 1.0), sign * odd)
     return f_g, f_b
 
 

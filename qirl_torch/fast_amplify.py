@@ -43,7 +43,7 @@ def _general_kernel(row: torch.Tensor, action: torch.Tensor, iterations: torch.T
 def _kernel(kind: str):
     if kind not in _KERNELS:
         fn = _grover_kernel if kind == "grover" else _general_kernel
-        _KERNELS[kind] = _compile(fn, dynamic=True)
+        _KERNELS[kind] = _compile(fn, dynamic=False)
     return _KERNELS[kind]
 
 

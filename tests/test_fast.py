@@ -162,11 +162,12 @@ def test_grover_scales_limits_and_closed_form():
     pi = torch.full_like(g, math.pi)
     ref_g, ref_b = amplification_scales(g, 1 - g, L, pi, pi)
     f_g, f_b = grover_scales(g, 1 - g, L)
-    ok_g, ok_b = g > 0, g < 1  # f_g multiplies Phi_g = 0 where g = 0, f_b Phi_b = 0 where g = 1
-    torch.testing.assert_close(f_g[ok_g], ref_g.real[ok_g], rtol=1e-9, atol=1e-9)
-    torch.testing.assert_close(f_b[ok_b], ref_b.real[ok_b], rtol=1e-9, atol=1e-9)
+    # the limits at g = 0 and g = 1 too: float32 rows can give b = 0 with tiny nonzero other entries
+    torch.testing.assert_close(f_g, ref_g.real, rtol=1e-9, atol=1e-9)
+    torch.testing.assert_close(f_b, ref_b.real, rtol=1e-9, atol=1e-9)
     assert ref_g.imag.abs().max() < 1e-9 and ref_b.imag.abs().max() < 1e-9
     assert torch.equal(f_g[g == 1], (-1.0) ** L[g == 1].double())
+    assert torch.equal(f_b[g == 1], (-1.0) ** L[g == 1].double() * (2 * L[g == 1] + 1))
 
 
 @pytest.mark.parametrize("dtype", [torch.complex64, torch.complex128])
@@ -180,6 +181,9 @@ def test_real_layout_grover_and_matched_equal_complex_code(dtype):
     # documented phase discontinuity of phase_matching) the relative phase differs by 6e-7 while the
     # probabilities agree to 1e-15: the amplitudes are checked at 1e-6, their moduli at 1e-12
     atol = 1e-6
+    rows[5] = torch.tensor([1.0, 1.7e-4, 0, 0, 0], dtype=dtype)  # g = 1 - 3e-8: b = 0 in float32 sums
+    rows[5] /= rows[5].abs().square().sum().sqrt()
+    action[5] = 0
     r = torch.view_as_real(rows)
     power = r[..., 0].square() + r[..., 1].square()
     L = torch.randint(0, 12, (n,), generator=g)
