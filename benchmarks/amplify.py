@@ -1,5 +1,9 @@
 """``amplify`` alone at large batch: rows/s and bytes/s vs a plain copy (bandwidth yardstick) and the dense form.
 
+Two implementations: ``operator._amplify`` (eager, the readable oracle) and
+``qirl_torch.fast_amplify.amplify_fast`` (compiled real layout, the Grover closed form at
+phi1 = phi2 = pi; its agreement with the oracle is printed as "max |diff|"). Phases pi, L = 1 or 2.
+
 Bytes moved by amplify = read + write of the complex64 rows (2 * N * A * 8), the same as ``clone``.
 The dense form builds Q (eqs. 8-10) as an A x A complex matrix per row and applies Q^L by batched
 matrix products (L squarings would be log L; here L = 1, one product).
@@ -13,12 +17,14 @@ import argparse
 import math
 import os
 import sys
+import time
 
 import torch
 
 sys.path.insert(0, os.path.dirname(__file__))
 
 from _common import best_time, load, print_table, write_json  # noqa: E402
+from qirl_torch.fast_amplify import amplify_fast  # noqa: E402
 from qirl_torch.operator import _amplify  # noqa: E402
 
 
@@ -46,17 +52,23 @@ def main(argv=None):
         rows = torch.randn(n, a, dtype=torch.complex64, generator=g)
         rows = rows / rows.abs().square().sum(-1, keepdim=True).sqrt()
         action = torch.randint(0, a, (n,), generator=g)
-        L = torch.ones(n, dtype=torch.int64)
+        L = torch.randint(1, 3, (n,), generator=g)
         phi = torch.full((n,), math.pi, dtype=torch.float64)
         nbytes = 2 * rows.numel() * rows.element_size()
+        t = time.perf_counter()
+        fast = amplify_fast(rows, action, L)  # compiles (once per shape)
+        compile_s = time.perf_counter() - t
+        err = float((fast - _amplify(rows, action, L, phi, phi)).abs().max())
+        t_fast = best_time(lambda: amplify_fast(rows, action, L))
         t_amp = best_time(lambda: _amplify(rows, action, L, phi, phi))
-        t_copy = best_t = best_time(lambda: rows.clone())
+        t_copy = best_time(lambda: rows.clone())
         dn = min(n, 1 << 16)  # the dense form is O(A^2) memory per row: time a slice, scale per row
         t_dense = best_time(lambda: dense_amplify(rows[:dn], action[:dn], math.pi, math.pi)) * n / dn
-        rows_out.append({"A": a, "rows": n, "amplify rows/s": f"{n / t_amp:.3g}", "amplify GB/s": f"{nbytes / t_amp / 1e9:.2f}",
-                         "copy GB/s": f"{nbytes / t_copy / 1e9:.2f}", "amplify/copy": f"{t_copy / t_amp:.2f}",
-                         "dense rows/s": f"{n / t_dense:.3g}", "amplify/dense": f"{t_dense / t_amp:.1f}x", "load": load()})
-        del best_t
+        rows_out.append({"A": a, "rows": n, "copy GB/s": f"{nbytes / t_copy / 1e9:.2f}",
+                         "compiled rows/s": f"{n / t_fast:.3g}", "compiled GB/s": f"{nbytes / t_fast / 1e9:.2f}",
+                         "compiled/copy": f"{t_copy / t_fast:.2f}", "eager rows/s": f"{n / t_amp:.3g}",
+                         "eager/copy": f"{t_copy / t_amp:.3f}", "dense rows/s": f"{n / t_dense:.3g}",
+                         "max |diff|": f"{err:.1e}", "compile s": f"{compile_s:.0f}", "load": load()})
         print(" | ".join(str(v) for v in rows_out[-1].values()), flush=True)
     print()
     print_table(rows_out, list(rows_out[0]))

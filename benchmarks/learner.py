@@ -4,7 +4,12 @@ One learner-step = one env step, TD update and amplification of one learner. The
 tests/oracles.py's loop_learner (one learner, Python floats, dense operator), measured in the same run.
 
     python benchmarks/learner.py [--batches 1 64 1024 16384 65536] [--backends readable fused compiled]
-                                 [--steps 50] [--json out.json]
+                                 [--config paper] [--steps 50] [--json out.json]
+
+``--config`` is a name of ``qirl_torch.configs.make_qirl`` ("paper": the paper's rule at phases pi;
+"matched": the library's default configuration). ``--compiled-batches`` restricts the compiled
+backend to some batch sizes (each compiles once, 20-65 s on 2 cores). ``--readable-max`` skips the
+readable backend above a batch size.
 """
 
 from __future__ import annotations
@@ -22,7 +27,8 @@ sys.path.insert(0, os.path.dirname(__file__))
 from _common import load, print_table, write_json  # noqa: E402
 from oracles import loop_learner, paper_schedule  # noqa: E402
 from qirl_envs import MARKOV58_STARTS, load_markov58  # noqa: E402
-from qirl_torch import Hyperparameters, QiRL, TabularLearner  # noqa: E402
+from qirl_torch import Hyperparameters, TabularLearner  # noqa: E402
+from qirl_torch.configs import make_qirl  # noqa: E402
 
 
 def loop_rate(mdp, episodes: int = 3) -> float:
@@ -34,11 +40,11 @@ def loop_rate(mdp, episodes: int = 3) -> float:
     return sum(steps) / (time.perf_counter() - t)
 
 
-def learner_rate(mdp, batch: int, backend: str, steps: int) -> tuple[float, float]:
+def learner_rate(mdp, batch: int, backend: str, steps: int, config: str = "paper") -> tuple[float, float]:
     """(learner-steps/s, seconds of the first (warm-up/compile) 5 steps) of a QiRL TabularLearner."""
     starts = torch.tensor(MARKOV58_STARTS).repeat(batch // 4 + 1)[:batch]
     hp = Hyperparameters.create(batch, eta=0.05, seed=torch.arange(batch), start_state=starts)
-    learner = TabularLearner(mdp, QiRL(), hp, num_episodes=3000, max_episode_steps=1000, backend=backend)
+    learner = TabularLearner(mdp, make_qirl(config), hp, num_episodes=3000, max_episode_steps=1000, backend=backend)
     t = time.perf_counter()
     learner.run(max_steps=5)
     warm = time.perf_counter() - t
@@ -52,6 +58,9 @@ def main(argv=None):
     p.add_argument("--batches", type=int, nargs="+", default=[1, 64, 1024, 16384, 65536])
     p.add_argument("--backends", nargs="+", default=["readable", "fused", "compiled"])
     p.add_argument("--steps", type=int, default=50, help="timed lockstep steps per measurement")
+    p.add_argument("--config", default="paper", help="configs.make_qirl name")
+    p.add_argument("--compiled-batches", type=int, nargs="+", help="batch sizes for the compiled backend (default all)")
+    p.add_argument("--readable-max", type=int, default=16384, help="largest batch size for the readable backend")
     p.add_argument("--json")
     args = p.parse_args(argv)
     mdp = load_markov58()
@@ -60,9 +69,13 @@ def main(argv=None):
     rows = []
     for backend in args.backends:
         for batch in args.batches:
-            steps = args.steps if backend != "readable" or batch <= 16384 else max(5, args.steps // 5)
-            rate, warm = learner_rate(mdp, batch, backend, steps)
-            rows.append({"backend": backend, "B": batch, "learner-steps/s": f"{rate:.3g}",
+            if backend == "compiled" and args.compiled_batches and batch not in args.compiled_batches:
+                continue
+            if backend == "readable" and batch > args.readable_max:
+                continue
+            steps = args.steps if backend != "readable" or batch <= 1024 else max(5, args.steps // 5)
+            rate, warm = learner_rate(mdp, batch, backend, steps, args.config)
+            rows.append({"config": args.config, "backend": backend, "B": batch, "learner-steps/s": f"{rate:.3g}",
                          "x loop": f"{rate / loop:.0f}", "us/lockstep": f"{batch / rate * 1e6:.0f}",
                          "warm-up s": f"{warm:.1f}", "load": load()})
             print(" | ".join(str(v) for v in rows[-1].values()), flush=True)
