@@ -21,12 +21,32 @@ module does the same arithmetic with fewer, larger operations so that it can be 
 TD(0) control and Q-learning are real-valued already: their ``act`` and ``update`` are called as
 they are, inside the fused step.
 
-Equality with the readable path: the eager fused step performs the same float32/float64 operations
-in the same order except for the 2x2 algebra (the same formulas, but with per-learner constants
-hoisted, so float64 results differ in the last bits) and the complex multiply/divide written on
-real pairs; the amplitudes agree to a few float32 ulps (checked at 1e-6 in ``tests/test_fast.py``),
-values, Q tables and all records exactly. The compiled step may in addition reorder float32 sums;
-the tests check it to the same 1e-6.
+``configs.MatchedQiRL`` (the library's default configuration) is supported explicitly: exactly that
+class (not a subclass) with a :data:`MATCHED_SCHEDULES` target schedule, shrink on or off
+(:func:`is_matched`). Any other QiRL subclass that overrides ``act``, ``update`` or ``reinforce``
+runs on the readable path, so the fused step never runs another rule silently.
+
+The compiled step uses cheaper forms than the eager one (:meth:`FusedStep._reinforce`):
+
+* phi1 = phi2 = pi for every learner (the paper's Grover operator): the closed form of eq. (12),
+  :func:`grover_scales` (one atan2, sin, cos per row, real factors) instead of the general 2x2
+  algebra;
+* MatchedQiRL: :func:`matched_real`, the phase-matched update on the real layout (its Grover
+  iterations by the same closed form);
+* the small action dimension unrolled (:func:`_scale_columns`, :func:`sample_columns`): on
+  ``[B, A]`` broadcasts Inductor recomputed the per-row float64 factors for every entry in scalar
+  code (measured 9x slower for ``amplify`` at A = 4); ``cumsum`` is not generated code either.
+
+Equality with the readable path (tests/test_fast.py checks each against ``backend="readable"``):
+
+* ``"fused"`` (eager) is **bit-for-bit** equal (``torch.equal`` on records and tables) for QiRL with
+  every schedule and per-learner phases, MatchedQiRL (all configurations; it calls
+  ``MatchedQiRL.reinforce`` itself on the complex view of the gathered rows), TDControl and
+  QLearning: the same kernels as the complex code where ATen's rounding is kernel-specific
+  (``polar``, complex ``abs``, complex multiply and divide).
+* ``"compiled"`` agrees to 1e-6 (amplitudes; records exact on the short test runs): other float64
+  formulas (closed forms), and Inductor may reorder float32 sums. Over long runs QiRL amplifies
+  last-bit differences, so the agreement is per step, not per trajectory.
 """
 
 from __future__ import annotations
