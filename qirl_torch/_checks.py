@@ -108,3 +108,34 @@ def check_phase(phi, name: str):
 
 def _interval(lo, hi, lo_open, hi_open) -> str:
     return f"{'(' if lo_open else '['}{lo:g}, {hi:g}{')' if hi_open else ']'}"
+
+
+def check_iterations(iterations, batch: tuple, like: torch.Tensor) -> None:
+    """L of Q^L: a Python int >= 0 or an integer tensor broadcastable to ``batch`` on ``like``'s device."""
+    if isinstance(iterations, torch.Tensor):
+        if iterations.is_floating_point() or iterations.is_complex() or iterations.dtype == torch.bool:
+            raise TypeError(f"iterations must be an integer tensor or int, got dtype {iterations.dtype}")
+        check_same_device("iterations", iterations, "amplitudes", like)
+        try:
+            torch.broadcast_shapes(iterations.shape, batch)
+        except RuntimeError:
+            raise ValueError(f"iterations of shape {tuple(iterations.shape)} does not broadcast to {batch}") from None
+        if iterations.numel() and int(iterations.min()) < 0:
+            raise ValueError(f"iterations must be >= 0, got {int(iterations.min())}")
+    elif isinstance(iterations, bool) or not isinstance(iterations, int):
+        raise TypeError(f"iterations must be an int or an integer tensor, got {type(iterations).__name__}")
+    elif iterations < 0:
+        raise ValueError(f"iterations must be >= 0, got {iterations}")
+
+
+def check_phases(phi1, phi2, batch: tuple, like: torch.Tensor) -> None:
+    """phi1, phi2: floats or real tensors broadcastable to ``batch`` on ``like``'s device, in [0, pi]."""
+    for name, phi in (("phi1", phi1), ("phi2", phi2)):
+        if isinstance(phi, torch.Tensor):
+            check_tensor(phi, name)
+            check_same_device(name, phi, "amplitudes", like)
+            try:
+                torch.broadcast_shapes(phi.shape, batch)
+            except RuntimeError:
+                raise ValueError(f"{name} of shape {tuple(phi.shape)} does not broadcast to {batch}") from None
+        check_phase(phi, name)

@@ -97,7 +97,7 @@ import math
 
 import torch
 
-from ._checks import check_index, check_normalised, check_phase, check_range, check_same_device, check_tensor
+from ._checks import check_index, check_iterations, check_normalised, check_phases, check_range, check_same_device, check_tensor
 from .operator import amplification_scales
 
 __all__ = [
@@ -404,29 +404,8 @@ def amplify_set(amplitudes: torch.Tensor, good_mask: torch.Tensor, iterations, p
     check_normalised(amplitudes)
     _check_mask(good_mask, amplitudes)
     batch = tuple(amplitudes.shape[:-1])
-    if isinstance(iterations, torch.Tensor):
-        if iterations.is_floating_point() or iterations.is_complex() or iterations.dtype == torch.bool:
-            raise TypeError(f"iterations must be an integer tensor or int, got dtype {iterations.dtype}")
-        check_same_device("iterations", iterations, "amplitudes", amplitudes)
-        try:
-            torch.broadcast_shapes(iterations.shape, batch)
-        except RuntimeError:
-            raise ValueError(f"iterations of shape {tuple(iterations.shape)} does not broadcast to {batch}") from None
-        if iterations.numel() and int(iterations.min()) < 0:
-            raise ValueError(f"iterations must be >= 0, got {int(iterations.min())}")
-    elif isinstance(iterations, bool) or not isinstance(iterations, int):
-        raise TypeError(f"iterations must be an int or an integer tensor, got {type(iterations).__name__}")
-    elif iterations < 0:
-        raise ValueError(f"iterations must be >= 0, got {iterations}")
-    for name, phi in (("phi1", phi1), ("phi2", phi2)):
-        if isinstance(phi, torch.Tensor):
-            check_tensor(phi, name)
-            check_same_device(name, phi, "amplitudes", amplitudes)
-            try:
-                torch.broadcast_shapes(phi.shape, batch)
-            except RuntimeError:
-                raise ValueError(f"{name} of shape {tuple(phi.shape)} does not broadcast to {batch}") from None
-        check_phase(phi, name)
+    check_iterations(iterations, batch, amplitudes)
+    check_phases(phi1, phi2, batch, amplitudes)
     return _amplify_set(amplitudes, good_mask, iterations, phi1, phi2)
 
 
