@@ -38,7 +38,9 @@ def hparams(batch: int) -> Hyperparameters:
 
 def native_rate(mdp, batch: int, steps: int, backend: str) -> tuple[float, float]:
     """(frames/s, warm-up s) of TabularLearner.run over ``steps`` lockstep steps after a warm-up."""
-    learner = TabularLearner(mdp, QiRL(), hparams(batch), num_episodes=10**6, max_episode_steps=MAX_EPISODE_STEPS,
+    # 1000 episodes: never exhausted by the timed steps; records [B, E] stay small (10**6 episodes x
+    # B = 16384 would be 200 GB of records)
+    learner = TabularLearner(mdp, QiRL(), hparams(batch), num_episodes=1000, max_episode_steps=MAX_EPISODE_STEPS,
                              backend=backend)
     t = time.perf_counter()
     learner.run(max_steps=5)
