@@ -7,7 +7,7 @@ tests/oracles.py's loop_learner (one learner, Python floats, dense operator), me
                                  [--config paper] [--steps 50] [--json out.json]
 
 ``--config`` is a name of ``qirl_torch.configs.make_qirl`` ("paper": the paper's rule at phases pi;
-"matched": the library's default configuration). ``--compiled-batches`` restricts the compiled
+"matched+shrink": the library's default configuration; "matched"). ``--compiled-batches`` restricts the compiled
 backend to some batch sizes (each compiles once, 20-65 s on 2 cores). ``--readable-max`` skips the
 readable backend above a batch size.
 """
