@@ -37,20 +37,9 @@ __all__ = ["AmplitudeActor", "amplitude_actor"]
 
 
 def _action_encoding(spec, num_actions: int) -> str:
-    if spec is None:
-        return "index"
-    from torchrl.data import Categorical, OneHot
+    from ..torchrl.policy import _action_encoding as encoding
 
-    if isinstance(spec, OneHot):
-        n, enc = spec.space.n, "one_hot"
-    elif isinstance(spec, Categorical):
-        n, enc = spec.space.n, "index"
-    else:
-        raise TypeError(f"the action spec is {type(spec).__name__}: an amplitude policy needs a Categorical or OneHot "
-                        "action spec (discrete actions)")
-    if n != num_actions:
-        raise ValueError(f"the action spec has {n} actions but the network has {num_actions}")
-    return enc
+    return encoding(spec, num_actions, policy="an amplitude policy", owner="the network", hint="")
 
 
 class AmplitudeActor(TensorDictModuleBase):

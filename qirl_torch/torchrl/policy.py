@@ -45,7 +45,9 @@ _STREAMS = (rng.STREAM_ACTION, rng.STREAM_EXPLORE, rng.STREAM_EXPLORE_ACTION)
 _TORCH_DEFAULT_SEED = 67280421310721
 
 
-def _action_encoding(spec, num_actions: int) -> str:
+def _action_encoding(spec, num_actions: int, policy: str = "a tabular policy", owner: str = "the table",
+                     hint: str = "; use a neural policy for continuous actions") -> str:
+    """"index" or "one_hot" from a discrete action spec (None: "index"), checked against ``num_actions``."""
     from torchrl.data import Categorical, OneHot
 
     if spec is None:
@@ -55,10 +57,10 @@ def _action_encoding(spec, num_actions: int) -> str:
     elif isinstance(spec, Categorical):
         n, enc = spec.space.n, "index"
     else:
-        raise TypeError(f"the action spec is {type(spec).__name__}: a tabular policy needs a Categorical or OneHot "
-                        "action spec (discrete actions); use a neural policy for continuous actions")
+        raise TypeError(f"the action spec is {type(spec).__name__}: {policy} needs a Categorical or OneHot "
+                        f"action spec (discrete actions){hint}")
     if n != num_actions:
-        raise ValueError(f"the action spec has {n} actions but the table has {num_actions}")
+        raise ValueError(f"the action spec has {n} actions but {owner} has {num_actions}")
     return enc
 
 
