@@ -43,3 +43,15 @@ def write_json(path: str | None, payload: dict) -> None:
         with open(path, "w") as fh:
             json.dump({"machine": machine(), **payload}, fh, indent=2)
         print(f"wrote {path}")
+
+
+def time_learner(learner, steps: int) -> tuple[float, float]:
+    """(learner-steps/s over ``steps`` lockstep steps, seconds of the 5 warm-up/compile steps before them)."""
+    import time
+
+    t = time.perf_counter()
+    learner.run(max_steps=5)
+    warm = time.perf_counter() - t
+    t = time.perf_counter()
+    learner.run(max_steps=steps)
+    return learner.hp.batch_size * steps / (time.perf_counter() - t), warm

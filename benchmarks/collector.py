@@ -24,7 +24,7 @@ import torch
 sys.path.insert(0, os.path.dirname(__file__))
 os.environ.setdefault("RL_LOGGING_LEVEL", "WARNING")
 
-from _common import load, print_table, write_json  # noqa: E402
+from _common import load, print_table, time_learner, write_json  # noqa: E402
 from qirl_envs import MARKOV58_STARTS, TabularEnv, load_markov58  # noqa: E402
 from qirl_torch import Hyperparameters, QiRL, TabularLearner  # noqa: E402
 
@@ -42,12 +42,7 @@ def native_rate(mdp, batch: int, steps: int, backend: str) -> tuple[float, float
     # B = 16384 would be 200 GB of records)
     learner = TabularLearner(mdp, QiRL(), hparams(batch), num_episodes=1000, max_episode_steps=MAX_EPISODE_STEPS,
                              backend=backend)
-    t = time.perf_counter()
-    learner.run(max_steps=5)
-    warm = time.perf_counter() - t
-    t = time.perf_counter()
-    learner.run(max_steps=steps)
-    return batch * steps / (time.perf_counter() - t), warm
+    return time_learner(learner, steps)
 
 
 def collector_rate(mdp, batch: int, steps: int, T: int) -> float:

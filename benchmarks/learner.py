@@ -24,7 +24,7 @@ import torch
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "tests"))
 sys.path.insert(0, os.path.dirname(__file__))
 
-from _common import load, print_table, write_json  # noqa: E402
+from _common import load, print_table, time_learner, write_json  # noqa: E402
 from oracles import loop_learner, paper_schedule  # noqa: E402
 from qirl_envs import MARKOV58_STARTS, load_markov58  # noqa: E402
 from qirl_torch import Hyperparameters, TabularLearner  # noqa: E402
@@ -45,12 +45,7 @@ def learner_rate(mdp, batch: int, backend: str, steps: int, config: str = "paper
     starts = torch.tensor(MARKOV58_STARTS).repeat(batch // 4 + 1)[:batch]
     hp = Hyperparameters.create(batch, eta=0.05, seed=torch.arange(batch), start_state=starts)
     learner = TabularLearner(mdp, make_qirl(config), hp, num_episodes=3000, max_episode_steps=1000, backend=backend)
-    t = time.perf_counter()
-    learner.run(max_steps=5)
-    warm = time.perf_counter() - t
-    t = time.perf_counter()
-    learner.run(max_steps=steps)
-    return batch * steps / (time.perf_counter() - t), warm
+    return time_learner(learner, steps)
 
 
 def main(argv=None):
