@@ -24,8 +24,13 @@ spec bounds):
   of 128 per batch, Adam.
 * ``ppo``: ``ProbabilisticActor`` (Categorical) + ``ValueOperator``, ``GAE`` (gamma 0.99, lambda
   0.95), ``ClipPPOLoss`` (clip 0.2, entropy 0.01), 4 epochs of 4 minibatches per batch, Adam.
-Tabular QiRL through the discretiser is not included: ``qirl_torch/env_runner.py`` did not exist
-when this was written.
+* ``tabular``: tabular QiRL in the library's default configuration (``make_qirl()`` =
+  "matched+shrink", k = 0.01, gamma 0.99, eta = 0.1 as in docs/envs.md; "lr x" scales eta) on the
+  state index written by ``qirl_envs.DiscretizeObservation`` (see :func:`discretizer`), with
+  ``qirl_torch.torchrl``'s ``qirl_policy`` / ``TabularUpdate`` / ``make_collector``. **One table
+  shared by all robots** (``LearnerTables(..., num_learners=None)``), as the networks are trained
+  on the pooled data of all robots; ``TabularUpdate`` applies a batch's transitions one at a time
+  in the order (time step, robot), so two robots in the same state update it in turn.
 """
 
 from __future__ import annotations
@@ -65,6 +70,22 @@ def make_env(name: str, batch: int, seed: int, noise: float = 1.0):
     if name == "grid":
         return GridNavEnv(batch, maps="sparse", min_goal_distance=60.0, max_steps=150, seed=seed)
     raise ValueError(f"unknown env {name!r}")
+
+
+def discretizer(env):
+    """The discretisation of docs/envs.md. Corridor: each of the 6 fused ranges -> 3 bins (edges
+    0.5 m, 1.5 m) x 8 bins of the bearing to the target room: 3^6 x 8 = 5832 states. Grid: 16
+    ranges -> 8 sectors (minimum range within +-22.5 deg of each move) x 2 bins (edge 10 cells:
+    blocked / free) x 8 goal-bearing bins: 2^8 x 8 = 2048 states."""
+    import math
+
+    from qirl_envs import CorridorEnv, RangeDiscretizer
+    from qirl_envs.corridor import SENSOR_ANGLES_DEG
+
+    if isinstance(env, CorridorEnv):
+        return RangeDiscretizer(6, sectors=None, edges=(0.5, 1.5), bearing_sectors=8,
+                                sensor_angles=[math.radians(a) for a in SENSOR_ANGLES_DEG])
+    return RangeDiscretizer(16, sectors=8, edges=(10.0,), bearing_sectors=8)
 
 
 class Standardise(nn.Module):
@@ -182,8 +203,35 @@ def train_ppo(env, frames, fpb, lr, hidden, seed):
     return actor, curve
 
 
-METHODS = {"qirl": train_qirl, "dqn": train_dqn, "ppo": train_ppo}
-LR = {"qirl": 1e-3, "dqn": 1e-3, "ppo": 1e-3}
+def train_tabular(env, frames, fpb, lr, hidden, seed):
+    from tensordict.nn import TensorDictModule, TensorDictSequential
+    from torchrl.envs import TransformedEnv
+
+    from qirl_envs import DiscretizeObservation
+    from qirl_torch import Hyperparameters
+    from qirl_torch.configs import config_hyperparameters, make_qirl
+    from qirl_torch.torchrl import LearnerTables, TabularUpdate, make_collector, qirl_policy
+
+    disc = discretizer(env)
+    denv = TransformedEnv(env, DiscretizeObservation(disc, out_key="state"))  # keeps "observation"
+    mask = torch.ones(disc.num_states, env.action_spec.space.n, dtype=torch.bool)
+    tables = LearnerTables(make_qirl(), mask)  # one table shared by all robots
+    hp = Hyperparameters.create(1, eta=lr, gamma=0.99, seed=seed, **config_hyperparameters())
+    policy = qirl_policy(tables, hp, env=denv, in_keys=["state"])
+    update = TabularUpdate(tables, hp)
+    update.set_keys(observation="state")
+    coll = make_collector(denv, policy, frames_per_batch=fpb, total_frames=frames)
+    curve = []
+    for batch in coll:
+        curve.append(episode_stats(batch))
+        update(batch)
+    coll.shutdown()
+    # evaluated on the raw env: discretise, then the table's most probable action
+    return TensorDictSequential(TensorDictModule(disc, in_keys=["observation"], out_keys=["state"]), policy), curve
+
+
+METHODS = {"qirl": train_qirl, "tabular": train_tabular, "dqn": train_dqn, "ppo": train_ppo}
+LR = {"qirl": 1e-3, "tabular": 0.1, "dqn": 1e-3, "ppo": 1e-3}  # tabular: eta of the V table (eq. 13)
 
 
 def run_one(method, env_name, seed, frames, envs, fpb, hidden, eval_robots, lr_scale=1.0, noise=1.0):
@@ -281,7 +329,7 @@ def main(argv=None):
     p.add_argument("--frames-per-batch", type=int, default=256)
     p.add_argument("--hidden", type=int, default=32)
     p.add_argument("--eval-robots", type=int, default=32)
-    p.add_argument("--methods", default="qirl,dqn,ppo")
+    p.add_argument("--methods", default="qirl,tabular,dqn,ppo")
     p.add_argument("--main-envs", default="corridor,grid")
     p.add_argument("--noise", default="0,4", help="extra corridor sensor-noise factors (robustness)")
     p.add_argument("--lr-scales", default="0.3,3", help="extra learning-rate factors (robustness, corridor)")
