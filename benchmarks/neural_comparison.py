@@ -18,7 +18,10 @@ robots, exploration on).
 Methods (same networks: two hidden tanh layers of ``--hidden``, observations standardised by the
 spec bounds):
 * ``qirl``: :class:`qirl_torch.neural.NeuralQiRLLoss` (target-probability rule, TD-error evidence,
-  shrink on, k = 0.01 x 100 / reward scale), Adam.
+  shrink on, k = 0.02, kappa_max = 0.5), Adam.
+* ``qirl-k0.2`` (not in the default ``--methods``): the same with k = 0.2, kappa_max = 0.9, a
+  setting chosen *after* seeing the ``qirl`` results (its policy barely left the uniform
+  superposition), so it is tuned, not pre-registered.
 * ``dqn``: ``QValueActor`` + ``EGreedyModule`` (1 -> 0.05 over half the budget), ``DQNLoss``
   (double DQN off, delay_value with ``SoftUpdate`` eps 0.99), replay buffer of 20k, 8 minibatches
   of 128 per batch, Adam.
@@ -116,12 +119,12 @@ def episode_stats(batch) -> tuple[int, int]:
 
 
 # ------------------------------------------------------------------------------------------ methods
-def train_qirl(env, frames, fpb, lr, hidden, seed):
+def train_qirl(env, frames, fpb, lr, hidden, seed, k=0.02, kappa_max=0.5):
     from qirl_torch.neural import NeuralQiRLLoss, ValueNetwork, amplitude_actor, train_neural_qirl, value_operator
 
     actor = amplitude_actor(env, hidden=(hidden, hidden), seed=seed)
     value = value_operator(ValueNetwork.from_spec(env.observation_spec["observation"], hidden=(hidden, hidden)))
-    loss = NeuralQiRLLoss(actor, value, gamma=0.99, rule="target_prob", evidence="advantage", k=0.02, kappa_max=0.5,
+    loss = NeuralQiRLLoss(actor, value, gamma=0.99, rule="target_prob", evidence="advantage", k=k, kappa_max=kappa_max,
                           shrink=True)
     opt = torch.optim.Adam(loss.parameters(), lr=lr)
     curve = []
@@ -230,8 +233,10 @@ def train_tabular(env, frames, fpb, lr, hidden, seed):
     return TensorDictSequential(TensorDictModule(disc, in_keys=["observation"], out_keys=["state"]), policy), curve
 
 
-METHODS = {"qirl": train_qirl, "tabular": train_tabular, "dqn": train_dqn, "ppo": train_ppo}
-LR = {"qirl": 1e-3, "tabular": 0.1, "dqn": 1e-3, "ppo": 1e-3}  # tabular: eta of the V table (eq. 13)
+METHODS = {"qirl": train_qirl, "tabular": train_tabular, "dqn": train_dqn, "ppo": train_ppo,
+           # chosen AFTER seeing the qirl results (not pre-registered): 10x k, kappa_max 0.9
+           "qirl-k0.2": lambda *a: train_qirl(*a, k=0.2, kappa_max=0.9)}
+LR = {"qirl": 1e-3, "tabular": 0.1, "dqn": 1e-3, "ppo": 1e-3, "qirl-k0.2": 1e-3}  # tabular: eta of V (eq. 13)
 
 
 def run_one(method, env_name, seed, frames, envs, fpb, hidden, eval_robots, lr_scale=1.0, noise=1.0):
