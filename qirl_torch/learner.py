@@ -16,8 +16,10 @@ Records, per learner and episode (``[B, num_episodes]``): steps, return, success
 
 from __future__ import annotations
 
+import math
 import os
 import tempfile
+import warnings
 from dataclasses import dataclass
 
 import torch
@@ -26,8 +28,13 @@ from qirl_envs.tabular import step as _mdp_step
 
 from . import rng
 from ._checks import check_index
-from .fast import BACKENDS, FusedStep, compile_available, supports
+from . import native
+from .fast import FusedStep, compile_available, supports
+from .fast import BACKENDS as _BATCHED_BACKENDS
 from .hyperparameters import Hyperparameters
+
+#: ``backend=`` values: the batched ones of :mod:`qirl_torch.fast` and the learner-major C kernel.
+BACKENDS = _BATCHED_BACKENDS + ("native",)
 
 #: Host synchronisations are needed only to know when every learner is done; check this often.
 DONE_CHECK_EVERY = 64
@@ -44,16 +51,20 @@ COMPILE_MIN_WORK = 5_000_000
 COMPILE_MIN_BATCH = 256
 
 
-def choose_backend(algorithm, batch_size: int, device, num_episodes: int = 1) -> str:
-    """The ``"auto"`` backend: ``"readable"`` for algorithms the fused step does not know;
-    ``"compiled"`` when ``torch.compile`` works here and the run is long enough to amortise the
-    compilation (``batch_size >= COMPILE_MIN_BATCH`` and ``batch_size * num_episodes >=
-    COMPILE_MIN_WORK``); else ``"fused"``. Short runs thus never pay the compile by default;
-    ``backend="compiled"`` asks for it explicitly."""
+def choose_backend(algorithm, batch_size: int, device, num_episodes: int = 1, native_ok: bool = False) -> str:
+    """The ``"auto"`` backend. Runs of at least ``COMPILE_MIN_WORK`` learner-episodes
+    (``batch_size * num_episodes``) take the fastest path: ``"native"`` where ``native_ok`` (the C
+    kernel supports the learner and builds here, :func:`qirl_torch.native.supports_learner`), else
+    ``"compiled"`` from ``COMPILE_MIN_BATCH`` learners up when ``torch.compile`` works (it pays for
+    its compilation only then). Shorter runs take ``"fused"``, the bit-exact fast path; algorithms
+    the fused step does not know take ``"readable"``."""
     if not supports(algorithm):
         return "readable"
-    if batch_size >= COMPILE_MIN_BATCH and batch_size * num_episodes >= COMPILE_MIN_WORK and compile_available():
-        return "compiled"
+    if batch_size * num_episodes >= COMPILE_MIN_WORK:
+        if native_ok:
+            return "native"
+        if batch_size >= COMPILE_MIN_BATCH and compile_available():
+            return "compiled"
     return "fused"
 
 
@@ -88,8 +99,11 @@ class TabularLearner:
         backend: how :meth:`run` steps: ``"readable"`` (:meth:`step`, the reference), ``"fused"``
             (:class:`qirl_torch.fast.FusedStep`, the same arithmetic in fewer, in-place ops),
             ``"compiled"`` (the fused step under ``torch.compile``; falls back to ``"fused"`` when
-            compilation is unavailable) or ``"auto"`` (see :func:`choose_backend`). Algorithms the
-            fused step does not know always run ``"readable"``. :meth:`step` is always readable.
+            compilation is unavailable), ``"native"`` (:mod:`qirl_torch.native`: each learner's
+            whole run in C, learner after learner, on a thread pool; CPU, default dtypes; to float
+            rounding per step, like "compiled"; ValueError for a learner it does not support) or
+            ``"auto"`` (see :func:`choose_backend`). Algorithms the fused step does not know always
+            run ``"readable"``. :meth:`step` is always readable.
     """
 
     def __init__(self, mdp, algorithm, hparams: Hyperparameters, num_episodes: int, max_episode_steps: int = 1000,
@@ -116,10 +130,7 @@ class TabularLearner:
         self.stop_tolerance = stop_tolerance
         if backend not in BACKENDS + ("auto",):
             raise ValueError(f"backend must be one of {BACKENDS + ('auto',)}, got {backend!r}")
-        self.backend = choose_backend(algorithm, self.hp.batch_size, mdp.device, num_episodes) if backend == "auto" else backend
-        if not supports(algorithm):
-            self.backend = "readable"
-        self._fused = None
+        self._fused = self._native = None
         B, E = self.hp.batch_size, num_episodes
         self.keys = {s: rng.stream_key(self.hp.seed, s) for s in
                      (rng.STREAM_ACTION, rng.STREAM_TRANSITION, rng.STREAM_EXPLORE, rng.STREAM_EXPLORE_ACTION)}
@@ -138,6 +149,23 @@ class TabularLearner:
             "success": torch.zeros(B, E, dtype=torch.bool, device=device),
             "counter": torch.zeros((), dtype=torch.int64),
         }
+        self.backend = self._resolve_backend(backend)
+
+    def _resolve_backend(self, backend: str) -> str:
+        if backend == "auto":
+            work = self.hp.batch_size * self.num_episodes
+            native_ok = work >= COMPILE_MIN_WORK and native.supports_learner(self) and native.available()
+            return choose_backend(self.algorithm, self.hp.batch_size, self.mdp.device, self.num_episodes, native_ok)
+        if backend == "native":
+            if not native.supports_learner(self):
+                raise ValueError(f"backend='native' does not support {self.algorithm!r} with these tables/MDP "
+                                 "(see qirl_torch.native.supports_learner); use 'fused' or 'auto'")
+            if not native.available():
+                warnings.warn("the native backend cannot be built here (no C compiler?); running 'fused'", RuntimeWarning)
+                return "fused"
+        if not supports(self.algorithm):
+            return "readable"
+        return backend
 
     @property
     def counter(self) -> int:
@@ -191,6 +219,8 @@ class TabularLearner:
         With ``checkpoint_path``, the full learner state is written there atomically every
         ``checkpoint_every`` steps and at the end; :meth:`load_checkpoint` resumes it exactly.
         """
+        if self.backend == "native":
+            return self._run_native(max_steps, checkpoint_path, checkpoint_every)
         step = self.step
         if self.backend != "readable":
             if self._fused is None:
@@ -204,6 +234,31 @@ class TabularLearner:
             counter += 1
             if checkpoint_path is not None and (counter - start) % checkpoint_every == 0:
                 self.save_checkpoint(checkpoint_path)
+        if checkpoint_path is not None:
+            self.save_checkpoint(checkpoint_path)
+        return self.result()
+
+    def _run_native(self, max_steps, checkpoint_path, checkpoint_every) -> LearnerResult:
+        """:meth:`run` with the C kernel (:mod:`qirl_torch.native`): each learner runs its own steps,
+        in segments of ``checkpoint_every`` steps when checkpointing. The counter ends where the
+        lockstep loop would end it (it checks for the end every :data:`DONE_CHECK_EVERY` steps)."""
+        if self._native is None:
+            from .native import NativeRunner
+
+            self._native = NativeRunner(self)
+        limit = math.inf if max_steps is None else max_steps
+        start, done = self.counter, 0  # done: lockstep steps since the start of this call
+        while done < limit:
+            segment = limit - done if checkpoint_path is None else min(limit - done, checkpoint_every)
+            busiest = self._native.run(None if segment == math.inf else int(segment))
+            if busiest < segment:  # every learner finished inside this segment
+                done = min(limit, -(-(done + busiest) // DONE_CHECK_EVERY) * DONE_CHECK_EVERY)
+                break
+            done += int(segment)
+            self.state["counter"].fill_(start + done)
+            if checkpoint_path is not None and done < limit:
+                self.save_checkpoint(checkpoint_path)
+        self.state["counter"].fill_(start + done)
         if checkpoint_path is not None:
             self.save_checkpoint(checkpoint_path)
         return self.result()

@@ -1,0 +1,397 @@
+/* The "native" backend of qirl_torch.learner.TabularLearner: whole learners, one after another.
+ *
+ * The batched learner steps B learners in lockstep, one small tensor operation at a time over the
+ * batch. The learners are independent, so on a CPU the same work can be done learner-major: take
+ * learner b, run its own steps until it has finished (or max_steps), move to the next. Its tables
+ * (58 x 4 complex64 amplitudes = 1.8 kB on the chain) stay in the L1 cache for all its steps, there
+ * is no per-step dispatch, and a slow learner no longer holds 4800 batch slots for its whole run.
+ *
+ * This file is that loop in C, the same arithmetic as the readable path (qirl_torch/qirl.py,
+ * configs.MatchedQiRL, baselines.py, value.py, schedules.py, operator.py, amplitudes.py, rng.py,
+ * qirl_envs/tabular.py), written out per learner:
+ *   - uniforms: the counter-based lowbias32 hash of rng.py on uint32 words (identical numbers);
+ *   - float32 where the tensors are float32 (probabilities, values, returns), float64 where the
+ *     readable code converts to float64 (the 2x2 algebra, schedules, sampling CDFs);
+ *   - compiled with -ffp-contract=off so no multiply-add is fused behind our back.
+ * Transcendentals come from libm, not from ATen's vectorised (Sleef) kernels, and float32 sums
+ * may be added in another order, so it agrees with the readable path to float rounding per step
+ * (tests/test_native.py: 1e-6 on the tables), not bit for bit: the same standard as "compiled".
+ *
+ * Entry point: qirl_native_run(job, lo, hi) runs learners [lo, hi) of the batch described by job.
+ * The Python side (qirl_torch/native.py) builds the job from the learner's tensors and calls it
+ * from a thread pool on chunks of learners.
+ */
+
+#include <math.h>
+#include <stdint.h>
+
+#define MAX_WRAPPERS 4
+#define MAX_ACTIONS 64
+#define UNBOUNDED 2147483647LL
+#define ROUNDING_TOLERANCE 1e-6
+
+enum { ALG_QIRL = 0, ALG_MATCHED = 1, ALG_TD = 2, ALG_Q = 3 };
+enum { SEL_EPSILON = 0, SEL_BOLTZMANN = 1 };
+enum { SCHED_PAPER = 0, SCHED_TRUNCATED = 1 };
+enum { WRAP_CAP = 0, WRAP_CLAMP = 1 };
+enum { TARGET_UP = 0, TARGET_SIGNED = 1 };
+
+typedef struct {
+    /* sizes */
+    int64_t S, A, K, E, max_episode_steps;
+    /* MDP: next_state/probs/reward [S, A, K], action_mask [S, A], terminal/goal [S] */
+    const int64_t *next_state;
+    const float *probs, *reward;
+    const uint8_t *action_mask, *terminal, *goal;
+    /* algorithm */
+    int64_t algorithm, selection, schedule, n_wrappers, wrapper_kind[MAX_WRAPPERS], wrapper_arg[MAX_WRAPPERS];
+    int64_t phases_pi, target_kind, shrink, max_iterations, has_stop;
+    double kappa_up, kappa_down, stop_tolerance;
+    /* per-learner hyperparameters [B] (float64, int64) and stream keys [B] */
+    const double *eta, *gamma, *k, *phi1, *phi2, *epsilon, *temperature;
+    const int64_t *start_state, *key_action, *key_transition, *key_explore, *key_explore_action;
+    /* tables: amplitudes [B, S, A, 2] float32 (re, im), values [B, S], q [B, S, A] */
+    float *amp, *values, *q;
+    /* learner state [B] and records [B, E] */
+    int64_t *obs, *episode, *episode_steps, *converged_episode;
+    float *episode_return, *episode_max_dv;
+    uint8_t *finished;
+    int64_t *rec_steps;
+    float *rec_returns;
+    uint8_t *rec_success;
+    /* control: the lockstep counter at the start, steps to run at most (-1: until finished);
+       out: steps each learner took [B] */
+    int64_t counter0, max_steps;
+    int64_t *steps_taken;
+} Job;
+
+/* ------------------------------------------------------------------ random numbers (rng.py) */
+static inline uint32_t mix32(uint32_t x) {
+    x ^= x >> 16;
+    x *= 0x7FEB352Du;
+    x ^= x >> 15;
+    x *= 0x846CA68Bu;
+    return x ^ (x >> 16);
+}
+
+static inline double uniform(int64_t key64, int64_t counter) {
+    uint32_t key = (uint32_t)key64;
+    uint32_t c = (uint32_t)counter * 0x85EBCA6Bu;
+    uint32_t h = mix32(mix32(key ^ c) ^ (key << 7));
+    return (double)h * (1.0 / 4294967296.0);
+}
+
+/* amplitudes.sample_categorical: inverse CDF over float64 running sums, never a zero entry */
+static int64_t sample_categorical(const double *p, int64_t n, double u) {
+    double cdf[MAX_ACTIONS];
+    double run = 0.0;
+    int64_t last = -1;
+    for (int64_t i = 0; i < n; i++) {
+        run += p[i];
+        cdf[i] = run;
+        if (p[i] > 0) last = i;
+    }
+    double threshold = u * cdf[n - 1];
+    int64_t index = 0;
+    for (int64_t i = 0; i < n; i++) index += cdf[i] <= threshold;
+    return index < last ? index : last;
+}
+
+static inline double clampd(double x, double lo, double hi) { /* torch.clamp: NaN stays NaN */
+    return x < lo ? lo : (x > hi ? hi : x);
+}
+
+static inline double safe_sqrt(double x) { return x > 0 ? sqrt(x) : 0.0; }
+
+/* ------------------------------------------------------------------ MDP step (qirl_envs.tabular.step) */
+static void mdp_step(const Job *j, int64_t s, int64_t a, double u, int64_t *next, float *reward) {
+    int64_t base = (s * j->A + a) * j->K, o = 0;
+    if (j->K > 1) {
+        double p[MAX_ACTIONS];
+        for (int64_t i = 0; i < j->K; i++) p[i] = (double)j->probs[base + i];
+        o = sample_categorical(p, j->K, u); /* same CDF rule, clamped to the last positive outcome */
+    }
+    *next = j->next_state[base + o];
+    *reward = j->reward[base + o];
+}
+
+/* ------------------------------------------------------------------ schedules (schedules.py) */
+static int64_t optimal_grover_iterations(float prob) {
+    double g = clampd((double)prob, 0.0, 1.0);
+    double theta = asin(sqrt(g));
+    if (!(theta > 0)) return UNBOUNDED;
+    double count = floor(M_PI / (4 * theta) - 0.5 + ROUNDING_TOLERANCE);
+    count = clampd(count, 0.0, (double)UNBOUNDED);
+    return (int64_t)count;
+}
+
+static int64_t iterations(const Job *j, float reward, float next_value, float prob, double k) {
+    double x = k * ((double)reward + (double)next_value);
+    double c = j->schedule == SCHED_PAPER ? ceil(x - ROUNDING_TOLERANCE) : floor(x + ROUNDING_TOLERANCE);
+    int64_t L = c > 0 ? (c < (double)UNBOUNDED ? (int64_t)c : UNBOUNDED) : 0;
+    for (int64_t w = 0; w < j->n_wrappers; w++) { /* innermost first */
+        int64_t cap = j->wrapper_kind[w] == WRAP_CAP ? optimal_grover_iterations(prob) : j->wrapper_arg[w];
+        if (cap < L) L = cap;
+    }
+    return L;
+}
+
+/* ------------------------------------------------------------------ Q^L (operator.py) */
+/* Closed form of eq. (12) at phi1 = phi2 = pi (fast.grover_scales): real factors. */
+static void grover_scales(double g, double b, int64_t L, double *f_g, double *f_b) {
+    double sg = sqrt(g), sb = sqrt(b), odd = 2.0 * (double)L + 1.0;
+    double angle = odd * atan2(sg, sb);
+    *f_g = sg > 0 ? sin(angle) / sg : odd;
+    double sign = (L % 2) ? -1.0 : 1.0;
+    *f_b = sb > 0 ? cos(angle) / sb : sign * odd;
+}
+
+typedef struct { double re, im; } cplx;
+static inline cplx cm(cplx a, cplx b) { return (cplx){a.re * b.re - a.im * b.im, a.re * b.im + a.im * b.re}; }
+static inline cplx cs(double s, cplx a) { return (cplx){s * a.re, s * a.im}; }
+static inline cplx cadd(cplx a, cplx b) { return (cplx){a.re + b.re, a.im + b.im}; }
+static inline cplx polar(double t) { return (cplx){cos(t), sin(t)}; }
+static inline double abs_sq(cplx a) { return a.re * a.re + a.im * a.im; }
+
+/* operator.amplification_scales for any phases: M = e^{i delta} M', M'^L = cos(Lw) I + sin(Lw)/sin(w) N. */
+static void general_scales(double g, double b, int64_t Li, double phi1, double phi2, cplx *f_g, cplx *f_b) {
+    cplx e1 = polar(phi1), e2 = polar(phi2);
+    cplx k = {1 - e1.re, -e1.im};
+    cplx rot = polar(-(phi1 + phi2) / 2);
+    cplx nrot = {-rot.re, -rot.im};
+    cplx m00 = cm(cm(nrot, (cplx){1 - k.re * g, -k.im * g}), e2);
+    cplx m11 = cm(nrot, (cplx){1 - k.re * b, -k.im * b});
+    cplx rk = cm(rot, k);
+    cplx m01_bg = cs(b, rk);
+    cplx m10_gb = cm(cs(g, rk), e2);
+    double cos_w = 0.5 * (m00.re + m11.re);
+    cplx n00 = {m00.re - cos_w, m00.im}, n11 = {m11.re - cos_w, m11.im};
+    double sin_w_sq = 0.5 * (abs_sq(n00) + abs_sq(n11) + 2 * abs_sq(k) * g * b);
+    double sin_w = sin_w_sq > 0 ? sqrt(sin_w_sq) : 0.0;
+    double w = atan2(sin_w, cos_w), L = (double)Li;
+    double ratio = sin_w > 0 ? sin(L * w) / sin_w : L * cos(L * w) / cos(w);
+    cplx phase = polar(L * (phi1 + phi2) / 2);
+    double cos_lw = cos(L * w);
+    *f_g = cm(phase, cadd((cplx){cos_lw, 0}, cs(ratio, cadd(n00, m01_bg))));
+    *f_b = cm(phase, cadd((cplx){cos_lw, 0}, cs(ratio, cadd(n11, m10_gb))));
+}
+
+/* row <- row * (good ? f_g : f_b), renormalised (float32, as operator._amplify) */
+static void scale_row(float *row, int64_t A, const uint8_t *good, cplx f_g, cplx f_b) {
+    float sg_re = (float)f_g.re, sg_im = (float)f_g.im, sb_re = (float)f_b.re, sb_im = (float)f_b.im;
+    float norm_sq = 0.0f;
+    for (int64_t a = 0; a < A; a++) {
+        float sr = good[a] ? sg_re : sb_re, si = good[a] ? sg_im : sb_im;
+        float re = row[2 * a], im = row[2 * a + 1];
+        float nr = re * sr - im * si, ni = re * si + im * sr;
+        row[2 * a] = nr;
+        row[2 * a + 1] = ni;
+        norm_sq += nr * nr + ni * ni;
+    }
+    float inv = 1.0f / sqrtf(norm_sq);
+    for (int64_t a = 0; a < 2 * A; a++) row[a] *= inv;
+}
+
+/* (g, b) of a good set, from float32 powers: g_raw and total summed in float32, divided in float64 */
+static void good_probability(const float *power, const uint8_t *good, int64_t A, double *g, double *b) {
+    float total = 0.0f, g_raw = 0.0f;
+    for (int64_t a = 0; a < A; a++) {
+        total += power[a];
+        g_raw += good[a] ? power[a] : 0.0f;
+    }
+    double t = (double)total, gr = (double)g_raw, rest = t - gr;
+    *g = gr / t;
+    *b = (rest > 0 ? rest : 0.0) / t;
+}
+
+/* QiRL.reinforce: Q(phi1, phi2)^L about the row before the update */
+static void reinforce_qirl(const Job *j, int64_t bi, float *row, const float *power, int64_t action, int64_t L) {
+    uint8_t good[MAX_ACTIONS];
+    for (int64_t a = 0; a < j->A; a++) good[a] = a == action;
+    double g, b;
+    good_probability(power, good, j->A, &g, &b);
+    cplx f_g, f_b;
+    if (j->phases_pi) {
+        double fg, fb;
+        grover_scales(g, b, L, &fg, &fb);
+        f_g = (cplx){fg, 0}, f_b = (cplx){fb, 0};
+    } else {
+        general_scales(g, b, L, j->phi1[bi], j->phi2[bi], &f_g, &f_b);
+    }
+    scale_row(row, j->A, good, f_g, f_b);
+}
+
+/* configs.MatchedQiRL.reinforce (fast.matched_real): target probability, optional shrinking */
+static void reinforce_matched(const Job *j, float *row, const float *power, int64_t action, float reward,
+                              float next_value, float prob, double k) {
+    int64_t A = j->A;
+    double g0 = clampd((double)prob, 0.0, 1.0), e = (double)reward + (double)next_value, t;
+    if (j->target_kind == TARGET_SIGNED && !(e >= 0)) t = g0 * (1 - clampd(-k * e, 0.0, j->kappa_down));
+    else t = g0 + clampd(k * e, 0.0, j->kappa_up) * (1 - g0);
+    t = clampd(t, 0.0, 1.0);
+    uint8_t good[MAX_ACTIONS];
+    for (int64_t a = 0; a < A; a++) good[a] = a == action;
+    if (j->shrink) { /* shrinking a is amplifying its complement to 1 - t */
+        float total = 0.0f;
+        for (int64_t a = 0; a < A; a++) total += power[a];
+        double gc = (double)(power[action] / total);
+        if (t < gc) {
+            for (int64_t a = 0; a < A; a++) good[a] = !good[a];
+            t = 1 - t;
+        }
+    }
+    double g, b;
+    good_probability(power, good, A, &g, &b);
+    if (!(g > 0 && t > g)) return;
+    /* phase_matching._grover_steps: Grover iterations first where one matched step cannot reach t */
+    double theta = asin(sqrt(clampd(g, 0, 1))), tau = asin(sqrt(clampd(t, 0, 1)));
+    double steps = ceil((tau / (3 * theta) - 1) / 2 - 1e-12);
+    steps = steps > 0 ? steps : 0;
+    if (steps > (double)(j->max_iterations - 1)) steps = (double)(j->max_iterations - 1);
+    double f_g = 1.0, f_b = 1.0;
+    if (steps > 0) grover_scales(g, b, (int64_t)steps, &f_g, &f_b);
+    double p_g = g * f_g * f_g, p_b = b * f_b * f_b;
+    double g_l = p_g / (p_g + p_b), b_l = p_b / (p_g + p_b);
+    double reach = g_l >= 0.25 ? 1.0 : g_l * (3 - 4 * g_l) * (3 - 4 * g_l);
+    double t_l = t < reach ? t : reach;
+    double s = safe_sqrt((1 - t_l) / b_l);
+    double u = clampd((t_l - g_l) / (b_l * (1 + s) * 4 * g_l), 0.0, 1.0);
+    double sin_phi = 2 * safe_sqrt(u * (1 - u));
+    scale_row(row, A, good, (cplx){f_g * (s + 2 * u), f_g * sin_phi}, (cplx){f_b * s, 0});
+}
+
+/* ------------------------------------------------------------------ baselines (baselines.py) */
+static int64_t select_action(const Job *j, int64_t bi, const float *qrow, const uint8_t *mask, int64_t counter) {
+    int64_t A = j->A;
+    double p[MAX_ACTIONS];
+    if (j->selection == SEL_BOLTZMANN) {
+        double temp = j->temperature[bi], mx = -INFINITY, sum = 0.0;
+        for (int64_t a = 0; a < A; a++) {
+            p[a] = mask[a] ? (double)qrow[a] / temp : -INFINITY;
+            if (p[a] > mx) mx = p[a];
+        }
+        for (int64_t a = 0; a < A; a++) {
+            p[a] = exp(p[a] - mx);
+            sum += p[a];
+        }
+        for (int64_t a = 0; a < A; a++) p[a] /= sum;
+        return sample_categorical(p, A, uniform(j->key_explore[bi], counter));
+    }
+    int explore = uniform(j->key_explore[bi], counter) < j->epsilon[bi];
+    double mx = -INFINITY;
+    for (int64_t a = 0; a < A; a++)
+        if (mask[a] && (double)qrow[a] > mx) mx = (double)qrow[a];
+    for (int64_t a = 0; a < A; a++) p[a] = mask[a] && (explore || (double)qrow[a] >= mx) ? 1.0 : 0.0;
+    return sample_categorical(p, A, uniform(j->key_explore_action[bi], counter));
+}
+
+/* TDControl.lookahead at one state: q(s, a) = sum_k p_k (r_k + gamma V(s'_k)), V(terminal) = 0 */
+static void lookahead(const Job *j, const float *V, float gamma, int64_t s, float *qrow) {
+    for (int64_t a = 0; a < j->A; a++) {
+        float sum = 0.0f;
+        for (int64_t o = 0; o < j->K; o++) {
+            int64_t i = (s * j->A + a) * j->K + o, n = j->next_state[i];
+            float vn = j->terminal[n] ? 0.0f : V[n];
+            sum += j->probs[i] * (j->reward[i] + gamma * vn);
+        }
+        qrow[a] = sum;
+    }
+}
+
+/* ------------------------------------------------------------------ one learner */
+static void run_learner(const Job *j, int64_t bi) {
+    int64_t S = j->S, A = j->A, E = j->E;
+    float *amp = j->amp ? j->amp + bi * S * A * 2 : 0;
+    float *V = j->values ? j->values + bi * S : 0;
+    float *Q = j->q ? j->q + bi * S * A : 0;
+    const float eta = (float)j->eta[bi], gamma = (float)j->gamma[bi];
+    const double k = j->k[bi];
+    int64_t obs = j->obs[bi], episode = j->episode[bi], ep_steps = j->episode_steps[bi];
+    float ep_return = j->episode_return[bi], ep_max_dv = j->episode_max_dv[bi];
+    int64_t converged = j->converged_episode[bi];
+    uint8_t finished = j->finished[bi];
+    int64_t t = 0;
+    for (; !finished && (j->max_steps < 0 || t < j->max_steps); t++) {
+        int64_t counter = j->counter0 + t, s = obs, action, next;
+        float power[MAX_ACTIONS], qrow[MAX_ACTIONS], reward, delta;
+        float *row = amp ? amp + s * A * 2 : 0;
+        /* act */
+        if (j->algorithm == ALG_QIRL || j->algorithm == ALG_MATCHED) {
+            double p[MAX_ACTIONS];
+            for (int64_t a = 0; a < A; a++) {
+                power[a] = row[2 * a] * row[2 * a] + row[2 * a + 1] * row[2 * a + 1];
+                p[a] = (double)power[a];
+            }
+            action = sample_categorical(p, A, uniform(j->key_action[bi], counter));
+        } else {
+            if (j->algorithm == ALG_TD) lookahead(j, V, gamma, s, qrow);
+            else for (int64_t a = 0; a < A; a++) qrow[a] = Q[s * A + a];
+            action = select_action(j, bi, qrow, j->action_mask + s * A, counter);
+        }
+        mdp_step(j, s, action, j->K > 1 ? uniform(j->key_transition[bi], counter) : 0.0, &next, &reward);
+        uint8_t terminated = j->terminal[next];
+        /* update */
+        if (j->algorithm == ALG_Q) {
+            float q_next = -INFINITY;
+            for (int64_t a = 0; a < A; a++)
+                if (j->action_mask[next * A + a] && Q[next * A + a] > q_next) q_next = Q[next * A + a];
+            if (terminated) q_next = 0.0f;
+            float q_sa = Q[s * A + action];
+            float td = reward + gamma * q_next - q_sa;
+            delta = eta * td;
+            Q[s * A + action] = q_sa + delta;
+        } else { /* TD(0) on V (value.td0_update_) */
+            float v = V[s], v_next = terminated ? 0.0f : V[next];
+            float td = reward + gamma * v_next - v;
+            delta = eta * td;
+            V[s] = v + delta;
+            if (j->algorithm != ALG_TD) { /* then amplify the row, with V(s') read after the TD step */
+                float next_value = terminated ? 0.0f : V[next], prob = power[action];
+                if (j->algorithm == ALG_QIRL)
+                    reinforce_qirl(j, bi, row, power, action, iterations(j, reward, next_value, prob, k));
+                else
+                    reinforce_matched(j, row, power, action, reward, next_value, prob, k);
+            }
+        }
+        /* bookkeeping (TabularLearner.step) */
+        ep_steps += 1;
+        ep_return += reward;
+        float adv = fabsf(delta);
+        if (adv > ep_max_dv || adv != adv) ep_max_dv = adv; /* torch.maximum propagates NaN */
+        int ended = terminated || ep_steps >= j->max_episode_steps;
+        if (ended) {
+            int64_t at = bi * E + (episode < E - 1 ? episode : E - 1);
+            j->rec_steps[at] = ep_steps;
+            j->rec_returns[at] = ep_return;
+            j->rec_success[at] = terminated && j->goal[next];
+            if (j->has_stop && ep_max_dv <= j->stop_tolerance) {
+                if (converged < 0) converged = episode;
+                finished = 1;
+            }
+            episode += 1;
+            if (episode >= E) finished = 1;
+            obs = j->start_state[bi];
+            ep_steps = 0;
+            ep_return = 0.0f;
+            ep_max_dv = 0.0f;
+        } else {
+            obs = next;
+        }
+    }
+    j->obs[bi] = obs;
+    j->episode[bi] = episode;
+    j->episode_steps[bi] = ep_steps;
+    j->episode_return[bi] = ep_return;
+    j->episode_max_dv[bi] = ep_max_dv;
+    j->converged_episode[bi] = converged;
+    j->finished[bi] = finished;
+    j->steps_taken[bi] = t;
+}
+
+int64_t qirl_native_max_actions(void) { return MAX_ACTIONS; }
+
+int64_t qirl_native_job_size(void) { return (int64_t)sizeof(Job); }
+
+void qirl_native_run(const Job *job, int64_t lo, int64_t hi) {
+    for (int64_t b = lo; b < hi; b++) run_learner(job, b);
+}

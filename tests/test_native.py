@@ -1,0 +1,140 @@
+"""The native backend (qirl_torch.native: whole learners in C) against the readable path."""
+
+import math
+
+import pytest
+import torch
+
+from conftest import random_mdp, small_chain
+from qirl_envs import load_markov58
+from qirl_torch import Hyperparameters, QiRL, TabularLearner
+from qirl_torch import native
+from qirl_torch.configs import make_qirl
+from qirl_torch.learner import COMPILE_MIN_WORK, choose_backend
+from test_fast import GRID, assert_same_run, hparams, make
+
+pytestmark = pytest.mark.skipif(not native.available(), reason="the native backend needs a C compiler (cc)")
+
+
+def pair(mdp, name, hp, episodes=12, max_steps=20, **kw):
+    ref = TabularLearner(mdp, make(name, mdp), hp, episodes, max_steps, backend="readable", **kw)
+    nat = TabularLearner(mdp, make(name, mdp), hp, episodes, max_steps, backend="native", **kw)
+    return ref, nat
+
+
+#: Every algorithm with the per-learner phases of test_fast.hparams; QiRL also at phases pi.
+CASES = [(name, "per-learner") for name in GRID] + [(name, "pi") for name in GRID if ":" not in name]
+
+
+@pytest.mark.parametrize("name,phases", CASES)
+def test_native_run_equals_readable(name, phases):
+    """Short runs, every algorithm and schedule, on a deterministic and a stochastic MDP: records
+    equal, tables to 1e-6 (libm's transcendentals, not ATen's, so not bit for bit)."""
+    hp = hparams(8)
+    if phases == "pi":
+        hp = Hyperparameters.create(8, eta=torch.linspace(0.05, 0.5, 8), seed=torch.arange(8) + 3, k=0.2,
+                                    start_state=torch.arange(8) % 3, phi1=math.pi, phi2=math.pi)
+    for mdp in (small_chain(), random_mdp()):
+        ref, nat = pair(mdp, name, hp)
+        assert nat.backend == "native"
+        if phases == "pi":  # the closed form of eq. (12), not the readable 2x2 algebra: see below
+            assert_every_step_agrees(ref, nat, 240)
+            continue
+        assert_same_run(ref.run(), nat.run(), exact=False)
+        assert ref.counter == nat.counter
+
+
+def assert_every_step_agrees(ref, nat, steps):
+    """Lockstep oracle: from the readable learner's state, one native step equals one readable step
+    (state and records exactly, tables to 1e-6). Step by step, because the paper's rule amplifies
+    last-bit differences over a run (on the random MDP with k = 0.2: 5e-16 per step grows to 1e-3
+    in 80 steps, measured), so whole runs of it agree only while no sample lands in between."""
+    for _ in range(steps):
+        nat.load_state_dict(ref.state_dict())
+        ref.run(max_steps=1)
+        nat.run(max_steps=1)
+        for key in ("obs", "episode", "episode_steps", "steps", "returns", "success", "finished", "counter"):
+            assert torch.equal(ref.state[key], nat.state[key]), key
+        for key in ref.tables:
+            torch.testing.assert_close(ref.tables[key], nat.tables[key], atol=1e-6, rtol=0, msg=key)
+
+
+@pytest.mark.parametrize("config", ["paper", "matched+shrink"])
+def test_every_step_agrees_on_the_chain(config):
+    """300 lockstep steps on the 58-state chain, 24 learners, each from the readable state."""
+    mdp = load_markov58()
+    hp = Hyperparameters.grid(eta=[0.01, 0.06, 0.12], start_state=[1, 15, 19, 24], seed=range(2))
+    ref = TabularLearner(mdp, make_qirl(config), hp, 50, 100, backend="readable")
+    nat = TabularLearner(mdp, make_qirl(config), hp, 50, 100, backend="native")
+    assert_every_step_agrees(ref, nat, 300)
+
+
+def test_learner_in_any_batch_and_any_threads_is_the_same():
+    """Learner b of a batch equals learner b run alone, bit for bit, with 1 or 2 threads."""
+    mdp = load_markov58()
+    hp = Hyperparameters.grid(eta=[0.02, 0.1], start_state=[1, 24], seed=range(20))
+    threads = torch.get_num_threads()
+    try:
+        torch.set_num_threads(2)
+        full = TabularLearner(mdp, make_qirl("paper"), hp, 30, 200, backend="native").run()
+        torch.set_num_threads(1)
+        again = TabularLearner(mdp, make_qirl("paper"), hp, 30, 200, backend="native").run()
+    finally:
+        torch.set_num_threads(threads)
+    assert_same_run(full, again)
+    for b in (0, 37, 79):
+        one = TabularLearner(mdp, make_qirl("paper"), hp.select(slice(b, b + 1)), 30, 200, backend="native").run()
+        assert torch.equal(one.steps[0], full.steps[b]) and torch.equal(one.returns[0], full.returns[b])
+        for key in one.tables:
+            assert torch.equal(one.tables[key][0], full.tables[key][b]), key
+
+
+def test_segments_and_checkpoints_resume_exactly(tmp_path):
+    mdp = small_chain()
+    hp = hparams(8)
+    whole = TabularLearner(mdp, make("matched+shrink", mdp), hp, 40, 20, backend="native").run()
+    pieces = TabularLearner(mdp, make("matched+shrink", mdp), hp, 40, 20, backend="native")
+    for _ in range(7):
+        pieces.run(max_steps=13)
+    assert_same_run(whole, pieces.run(), total_steps=False)  # total_steps counts from each run() call
+    path = str(tmp_path / "native.pt")
+    first = TabularLearner(mdp, make("matched+shrink", mdp), hp, 40, 20, backend="native")
+    first.run(max_steps=50, checkpoint_path=path, checkpoint_every=16)
+    resumed = TabularLearner(mdp, make("matched+shrink", mdp), hp, 40, 20, backend="native")
+    resumed.load_checkpoint(path)
+    assert resumed.counter == 50
+    assert_same_run(whole, resumed.run(), total_steps=False)
+
+
+def test_stopping_rule():
+    mdp = small_chain()
+    hp = hparams(8)
+    ref, nat = pair(mdp, "td:epsilon_greedy", hp, episodes=200, stop_tolerance=0.05)
+    a, b = ref.run(), nat.run()
+    assert (a.converged_episode >= 0).any()
+    assert_same_run(a, b, exact=False)
+
+
+def test_unsupported_learners_are_refused_with_the_reason():
+    mdp = small_chain()
+    hp = Hyperparameters.create(2)
+
+    class MyRule(QiRL):
+        def reinforce(self, *args):
+            return super().reinforce(*args)
+
+    for alg in (QiRL(dtype=torch.complex128), MyRule()):
+        with pytest.raises(ValueError, match="native"):
+            TabularLearner(mdp, alg, hp, 3, backend="native")
+    with pytest.raises(ValueError, match="native"):
+        TabularLearner(mdp, QiRL(), hp, 3, backend="native", value_dtype=torch.float64)
+    assert not native.supports(QiRL(schedule=lambda r, v, p, k: torch.zeros_like(r, dtype=torch.int64)))
+
+
+def test_auto_takes_native_for_long_runs_only():
+    mdp = small_chain()
+    assert choose_backend(QiRL(), 4, mdp.device, COMPILE_MIN_WORK // 4, native_ok=True) == "native"
+    assert choose_backend(QiRL(), 4, mdp.device, 10, native_ok=True) == "fused"
+    hp = Hyperparameters.create(4)
+    assert TabularLearner(mdp, make_qirl(), hp, COMPILE_MIN_WORK // 4).backend == "native"
+    assert TabularLearner(mdp, make_qirl(), hp, 10).backend == "fused"
