@@ -9,8 +9,10 @@ upper bound, and it is labelled as one. ``--episodes 3000`` is the full study.
                                     [--json out.json]
 
 ``qirl`` is the paper's rule (``make_qirl("paper")``), ``matched`` the library's default
-configuration, ``td`` TD(0) control with epsilon-greedy exploration. Wall time includes the
-one-off compilation when the backend compiles (reported separately as "first-steps s").
+configuration ("matched+shrink"), ``td`` TD(0) control with epsilon-greedy exploration. ``auto``
+runs the native backend here (whole learners in C, one thread per torch thread: set
+``OMP_NUM_THREADS``); wall time includes the one-off compilation when the backend compiles
+(reported separately as "first-steps s").
 """
 
 from __future__ import annotations
@@ -44,7 +46,7 @@ def main(argv=None):
     etas = [round(0.01 * i, 2) for i in range(1, 13)]
     hp = Hyperparameters.grid(eta=etas, start_state=MARKOV58_STARTS, seed=range(args.seeds))
     rows = []
-    algorithms = {"qirl": ("QiRL (paper)", lambda: make_qirl("paper")), "matched": ("QiRL (matched)", make_qirl),
+    algorithms = {"qirl": ("QiRL (paper)", lambda: make_qirl("paper")), "matched": ("QiRL (matched+shrink)", make_qirl),
                   "td": ("TD(0)", lambda: TDControl(mdp, "epsilon_greedy"))}
     for key in args.algorithms:
         name, make = algorithms[key]
@@ -59,7 +61,7 @@ def main(argv=None):
                      "backend": learner.backend, "lockstep steps": res.total_steps,
                      "learner-steps": int(res.steps.sum()), "wall s": f"{wall:.1f}", "first-steps s": f"{first:.1f}",
                      "3000-episode s": f"{full:.0f}" + ("" if args.episodes == FULL_EPISODES else " (extrapolated)"),
-                     "load": load()})
+                     "threads": torch.get_num_threads(), "load": load()})
         print(" | ".join(str(v) for v in rows[-1].values()), flush=True)
     print()
     print_table(rows, list(rows[0]))

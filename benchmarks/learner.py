@@ -3,13 +3,14 @@
 One learner-step = one env step, TD update and amplification of one learner. The plain loop is
 tests/oracles.py's loop_learner (one learner, Python floats, dense operator), measured in the same run.
 
-    python benchmarks/learner.py [--batches 1 64 1024 16384 65536] [--backends readable fused compiled]
+    python benchmarks/learner.py [--batches 1 64 1024 16384 65536] [--backends readable fused compiled native]
                                  [--config paper] [--steps 50] [--json out.json]
 
 ``--config`` is a name of ``qirl_torch.configs.make_qirl`` ("paper": the paper's rule at phases pi;
 "matched+shrink": the library's default configuration; "matched"). ``--compiled-batches`` restricts the compiled
 backend to some batch sizes (each compiles once, 20-65 s on 2 cores). ``--readable-max`` skips the
-readable backend above a batch size.
+readable backend above a batch size. The native backend (whole learners in C) times
+``--native-steps`` steps per learner (it has no per-step dispatch to amortise).
 """
 
 from __future__ import annotations
@@ -53,6 +54,7 @@ def main(argv=None):
     p.add_argument("--batches", type=int, nargs="+", default=[1, 64, 1024, 16384, 65536])
     p.add_argument("--backends", nargs="+", default=["readable", "fused", "compiled"])
     p.add_argument("--steps", type=int, default=50, help="timed lockstep steps per measurement")
+    p.add_argument("--native-steps", type=int, default=1000, help="timed steps per learner for the native backend")
     p.add_argument("--config", default="paper", help="configs.make_qirl name")
     p.add_argument("--compiled-batches", type=int, nargs="+", help="batch sizes for the compiled backend (default all)")
     p.add_argument("--readable-max", type=int, default=16384, help="largest batch size for the readable backend")
@@ -69,6 +71,8 @@ def main(argv=None):
             if backend == "readable" and batch > args.readable_max:
                 continue
             steps = args.steps if backend != "readable" or batch <= 1024 else max(5, args.steps // 5)
+            if backend == "native":  # no per-step dispatch: time many more steps per learner
+                steps = args.native_steps
             rate, warm = learner_rate(mdp, batch, backend, steps, args.config)
             rows.append({"config": args.config, "backend": backend, "B": batch, "learner-steps/s": f"{rate:.3g}",
                          "x loop": f"{rate / loop:.0f}", "us/lockstep": f"{batch / rate * 1e6:.0f}",

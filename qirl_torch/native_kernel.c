@@ -137,8 +137,23 @@ static int64_t iterations(const Job *j, float reward, float next_value, float pr
 }
 
 /* ------------------------------------------------------------------ Q^L (operator.py) */
-/* Closed form of eq. (12) at phi1 = phi2 = pi (fast.grover_scales): real factors. */
+/* Q(pi, pi)^L in the (Phi_g, Phi_b) plane: real factors (f_g, f_b) with Q^L Phi = f_g Phi_g + f_b Phi_b.
+ * Up to GROVER_RECURRENCE_MAX iterations by the recurrence of one application (eq. 11 at phi = pi,
+ * c_g = 3 - 4g, c_b = 1 - 4g, generalised: f_g' = (1 - 2g) f_g + 2b f_b, f_b' = (1 - 2g) f_b - 2g f_g),
+ * a plane rotation by 2 theta with no transcendental and no division, exact at g = 0 and g = 1;
+ * above it the closed form of eq. (12) (fast.grover_scales), whose limits at g = 0, 1 it takes. */
+#define GROVER_RECURRENCE_MAX 16
 static void grover_scales(double g, double b, int64_t L, double *f_g, double *f_b) {
+    if (L <= GROVER_RECURRENCE_MAX) {
+        double c = 1 - 2 * g, x = 1.0, y = 1.0;
+        for (int64_t i = 0; i < L; i++) {
+            double nx = c * x + 2 * b * y;
+            y = c * y - 2 * g * x;
+            x = nx;
+        }
+        *f_g = x, *f_b = y;
+        return;
+    }
     double sg = sqrt(g), sb = sqrt(b), odd = 2.0 * (double)L + 1.0;
     double angle = odd * atan2(sg, sb);
     *f_g = sg > 0 ? sin(angle) / sg : odd;
@@ -210,8 +225,9 @@ static void reinforce_qirl(const Job *j, int64_t bi, float *row, const float *po
     for (int64_t a = 0; a < j->A; a++) good[a] = a == action;
     double g, b;
     good_probability(power, good, j->A, &g, &b);
-    cplx f_g, f_b;
-    if (j->phases_pi) {
+    cplx f_g = {1, 0}, f_b = {1, 0}; /* L = 0: only the renormalisation, as the readable factors give exactly 1 */
+    if (L == 0) {
+    } else if (j->phases_pi) {
         double fg, fb;
         grover_scales(g, b, L, &fg, &fb);
         f_g = (cplx){fg, 0}, f_b = (cplx){fb, 0};
