@@ -1,8 +1,10 @@
 """``amplify`` alone at large batch: rows/s and bytes/s vs a plain copy (bandwidth yardstick) and the dense form.
 
-Two implementations: ``operator._amplify`` (eager, the readable oracle) and
+Three implementations: ``operator._amplify`` (eager, the readable oracle),
 ``qirl_torch.fast_amplify.amplify_fast`` (compiled real layout, the Grover closed form at
-phi1 = phi2 = pi; its agreement with the oracle is printed as "max |diff|"). Phases pi, L = 1 or 2.
+phi1 = phi2 = pi) and ``qirl_torch.native.amplify`` (C, the recurrence of eq. 11 for L <= 16; one
+thread per torch thread); their agreement with the oracle is printed as "max |diff|". Phases pi,
+L = 1 or 2.
 
 Bytes moved by amplify = read + write of the complex64 rows (2 * N * A * 8), the same as ``clone``.
 The dense form builds Q (eqs. 8-10) as an A x A complex matrix per row and applies Q^L by batched
@@ -24,6 +26,7 @@ import torch
 sys.path.insert(0, os.path.dirname(__file__))
 
 from _common import best_time, load, print_table, write_json  # noqa: E402
+from qirl_torch import native  # noqa: E402
 from qirl_torch.fast_amplify import amplify_fast  # noqa: E402
 from qirl_torch.operator import _amplify  # noqa: E402
 
@@ -60,13 +63,17 @@ def main(argv=None):
         compile_s = time.perf_counter() - t
         err = float((fast - _amplify(rows, action, L, phi, phi)).abs().max())
         t_fast = best_time(lambda: amplify_fast(rows, action, L))
+        err_native = float((native.amplify(rows, action, L) - _amplify(rows, action, L, phi, phi)).abs().max())
+        t_native = best_time(lambda: native.amplify(rows, action, L))
         t_amp = best_time(lambda: _amplify(rows, action, L, phi, phi))
         t_copy = best_time(lambda: rows.clone())
         dn = min(n, 1 << 16)  # the dense form is O(A^2) memory per row: time a slice, scale per row
         t_dense = best_time(lambda: dense_amplify(rows[:dn], action[:dn], math.pi, math.pi)) * n / dn
         rows_out.append({"A": a, "rows": n, "copy GB/s": f"{nbytes / t_copy / 1e9:.2f}",
                          "compiled rows/s": f"{n / t_fast:.3g}", "compiled GB/s": f"{nbytes / t_fast / 1e9:.2f}",
-                         "compiled/copy": f"{t_copy / t_fast:.2f}", "eager rows/s": f"{n / t_amp:.3g}",
+                         "compiled/copy": f"{t_copy / t_fast:.2f}", "native rows/s": f"{n / t_native:.3g}",
+                         "native GB/s": f"{nbytes / t_native / 1e9:.2f}", "native/copy": f"{t_copy / t_native:.2f}",
+                         "native max |diff|": f"{err_native:.1e}", "eager rows/s": f"{n / t_amp:.3g}",
                          "eager/copy": f"{t_copy / t_amp:.3f}", "dense rows/s": f"{n / t_dense:.3g}",
                          "max |diff|": f"{err:.1e}", "compile s": f"{compile_s:.0f}", "load": load()})
         print(" | ".join(str(v) for v in rows_out[-1].values()), flush=True)

@@ -113,6 +113,8 @@ def library():
         lib.qirl_native_run.argtypes = [ctypes.POINTER(_Job), _i64, _i64]
         lib.qirl_native_run.restype = None
         lib.qirl_native_job_size.restype = _i64
+        lib.qirl_native_amplify.argtypes = [_ptr, _ptr, _ptr, _ptr, _i64, _i64, _ptr, _ptr, _i64, _i64]
+        lib.qirl_native_amplify.restype = None
         if lib.qirl_native_job_size() != ctypes.sizeof(_Job):
             _lib_error = "native_kernel.c's Job does not match qirl_torch.native._Job"
             raise RuntimeError(_lib_error)
@@ -256,14 +258,44 @@ class NativeRunner:
         job.max_steps = -1 if max_steps is None else int(max_steps)
         job.steps_taken = taken.data_ptr()
         ref = ctypes.byref(job)
-        chunks = [(lo, min(lo + CHUNK, B)) for lo in range(0, B, CHUNK)]
-        threads = max(1, min(torch.get_num_threads(), len(chunks)))
-        if threads == 1:
-            self.lib.qirl_native_run(ref, 0, B)
-        else:
-            with ThreadPoolExecutor(threads) as pool:
-                list(pool.map(lambda c: self.lib.qirl_native_run(ref, c[0], c[1]), chunks))
+        _parallel(lambda lo, hi: self.lib.qirl_native_run(ref, lo, hi), B, CHUNK)
         return int(taken.max()) if B else 0
 
 
-__all__ = ["NativeRunner", "available", "library", "supports", "supports_learner"]
+def _parallel(fn, n: int, chunk: int) -> None:
+    """fn(lo, hi) over [0, n) in chunks, on one thread per torch thread (ctypes releases the GIL)."""
+    chunks = [(lo, min(lo + chunk, n)) for lo in range(0, n, chunk)]
+    threads = max(1, min(torch.get_num_threads(), len(chunks)))
+    if threads == 1:
+        fn(0, n)
+        return
+    with ThreadPoolExecutor(threads) as pool:
+        list(pool.map(lambda c: fn(*c), chunks))
+
+
+def amplify(amplitudes: torch.Tensor, action: torch.Tensor, iterations, phi1=math.pi, phi2=math.pi) -> torch.Tensor:
+    """:func:`qirl_torch.amplify` in C for complex64 rows on the CPU, without its input checks.
+
+    ``amplitudes`` complex64 ``[..., A]`` (A <= 64), ``action`` int ``[...]``, ``iterations`` int or
+    integer tensor broadcastable to ``[...]``, phases floats or tensors broadcastable to ``[...]``.
+    Returns new rows ``[..., A]``. At phi1 = phi2 = pi (Python floats) the Grover factors come from
+    the recurrence of eq. (11) for L <= 16 and the closed form of eq. (12) above (native_kernel.c),
+    otherwise from the general 2x2 algebra; agrees with ``amplify`` to float32 rounding."""
+    if amplitudes.dtype != torch.complex64 or amplitudes.device.type != "cpu" or amplitudes.shape[-1] > MAX_ACTIONS:
+        raise ValueError(f"native.amplify needs complex64 CPU rows with at most {MAX_ACTIONS} actions, "
+                         f"got {amplitudes.dtype} on {amplitudes.device} with {amplitudes.shape[-1]} actions")
+    lib = library()
+    batch, A = amplitudes.shape[:-1], amplitudes.shape[-1]
+    rows = torch.view_as_real(amplitudes.contiguous())
+    out = torch.empty_like(rows)
+    act = action.to(torch.int64).expand(batch).contiguous()
+    L = torch.as_tensor(iterations, dtype=torch.int64).expand(batch).contiguous()
+    pi = isinstance(phi1, float) and isinstance(phi2, float) and phi1 == math.pi and phi2 == math.pi
+    p1, p2 = (torch.zeros(1, dtype=torch.float64) if pi else torch.as_tensor(p, dtype=torch.float64).expand(batch).contiguous()
+              for p in (phi1, phi2))  # unused at pi
+    args = [rows.data_ptr(), out.data_ptr(), act.data_ptr(), L.data_ptr(), A, int(pi), p1.data_ptr(), p2.data_ptr()]
+    _parallel(lambda lo, hi: lib.qirl_native_amplify(*args, lo, hi), act.numel(), 1 << 14)
+    return torch.view_as_complex(out)
+
+
+__all__ = ["NativeRunner", "amplify", "available", "library", "supports", "supports_learner"]

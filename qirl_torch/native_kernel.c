@@ -191,9 +191,9 @@ static void general_scales(double g, double b, int64_t Li, double phi1, double p
     *f_b = cm(phase, cadd((cplx){cos_lw, 0}, cs(ratio, cadd(n11, m10_gb))));
 }
 
-/* row <- row * (good ? f_g : f_b), renormalised (float32, as operator._amplify) */
-static void scale_row(float *row, int64_t A, const uint8_t *good, cplx f_g, cplx f_b) {
-    float sg_re = (float)f_g.re, sg_im = (float)f_g.im, sb_re = (float)f_b.re, sb_im = (float)f_b.im;
+/* row <- row * (good ? f_g : f_b), renormalised (float32, as operator._amplify); factors as float32 (re, im) */
+static inline void scale_row(float *row, int64_t A, const uint8_t *good, float sg_re, float sg_im, float sb_re,
+                             float sb_im) {
     float norm_sq = 0.0f;
     for (int64_t a = 0; a < A; a++) {
         float sr = good[a] ? sg_re : sb_re, si = good[a] ? sg_im : sb_im;
@@ -219,22 +219,23 @@ static void good_probability(const float *power, const uint8_t *good, int64_t A,
     *b = (rest > 0 ? rest : 0.0) / t;
 }
 
-/* QiRL.reinforce: Q(phi1, phi2)^L about the row before the update */
-static void reinforce_qirl(const Job *j, int64_t bi, float *row, const float *power, int64_t action, int64_t L) {
+/* QiRL.reinforce (operator._amplify): Q(phi1, phi2)^L about the row before the update, in place */
+static void amplify_row(float *row, const float *power, int64_t A, int64_t action, int64_t L, int64_t phases_pi,
+                        double phi1, double phi2) {
     uint8_t good[MAX_ACTIONS];
-    for (int64_t a = 0; a < j->A; a++) good[a] = a == action;
+    for (int64_t a = 0; a < A; a++) good[a] = a == action;
     double g, b;
-    good_probability(power, good, j->A, &g, &b);
+    good_probability(power, good, A, &g, &b);
     cplx f_g = {1, 0}, f_b = {1, 0}; /* L = 0: only the renormalisation, as the readable factors give exactly 1 */
     if (L == 0) {
-    } else if (j->phases_pi) {
+    } else if (phases_pi) {
         double fg, fb;
         grover_scales(g, b, L, &fg, &fb);
         f_g = (cplx){fg, 0}, f_b = (cplx){fb, 0};
     } else {
-        general_scales(g, b, L, j->phi1[bi], j->phi2[bi], &f_g, &f_b);
+        general_scales(g, b, L, phi1, phi2, &f_g, &f_b);
     }
-    scale_row(row, j->A, good, f_g, f_b);
+    scale_row(row, A, good, (float)f_g.re, (float)f_g.im, (float)f_b.re, (float)f_b.im);
 }
 
 /* configs.MatchedQiRL.reinforce (fast.matched_real): target probability, optional shrinking */
@@ -273,7 +274,7 @@ static void reinforce_matched(const Job *j, float *row, const float *power, int6
     double s = safe_sqrt((1 - t_l) / b_l);
     double u = clampd((t_l - g_l) / (b_l * (1 + s) * 4 * g_l), 0.0, 1.0);
     double sin_phi = 2 * safe_sqrt(u * (1 - u));
-    scale_row(row, A, good, (cplx){f_g * (s + 2 * u), f_g * sin_phi}, (cplx){f_b * s, 0});
+    scale_row(row, A, good, (float)(f_g * (s + 2 * u)), (float)(f_g * sin_phi), (float)(f_b * s), 0.0f);
 }
 
 /* ------------------------------------------------------------------ baselines (baselines.py) */
@@ -364,7 +365,8 @@ static void run_learner(const Job *j, int64_t bi) {
             if (j->algorithm != ALG_TD) { /* then amplify the row, with V(s') read after the TD step */
                 float next_value = terminated ? 0.0f : V[next], prob = power[action];
                 if (j->algorithm == ALG_QIRL)
-                    reinforce_qirl(j, bi, row, power, action, iterations(j, reward, next_value, prob, k));
+                    amplify_row(row, power, A, action, iterations(j, reward, next_value, prob, k), j->phases_pi,
+                                j->phi1[bi], j->phi2[bi]);
                 else
                     reinforce_matched(j, row, power, action, reward, next_value, prob, k);
             }
@@ -410,4 +412,20 @@ int64_t qirl_native_job_size(void) { return (int64_t)sizeof(Job); }
 
 void qirl_native_run(const Job *job, int64_t lo, int64_t hi) {
     for (int64_t b = lo; b < hi; b++) run_learner(job, b);
+}
+
+/* operator._amplify on rows [lo, hi) of a batch: rows/out [N, A, 2] float32 (out may be rows),
+   action/iterations [N] int64, phi1/phi2 [N] float64 (unused when phases_pi). */
+void qirl_native_amplify(const float *rows, float *out, const int64_t *action, const int64_t *iters, int64_t A,
+                         int64_t phases_pi, const double *phi1, const double *phi2, int64_t lo, int64_t hi) {
+    float power[MAX_ACTIONS];
+    for (int64_t r = lo; r < hi; r++) {
+        const float *src = rows + r * A * 2;
+        float *dst = out + r * A * 2;
+        for (int64_t a = 0; a < A; a++) {
+            dst[2 * a] = src[2 * a], dst[2 * a + 1] = src[2 * a + 1];
+            power[a] = src[2 * a] * src[2 * a] + src[2 * a + 1] * src[2 * a + 1];
+        }
+        amplify_row(dst, power, A, action[r], iters[r], phases_pi, phases_pi ? 0 : phi1[r], phases_pi ? 0 : phi2[r]);
+    }
 }

@@ -138,3 +138,37 @@ def test_auto_takes_native_for_long_runs_only():
     hp = Hyperparameters.create(4)
     assert TabularLearner(mdp, make_qirl(), hp, COMPILE_MIN_WORK // 4).backend == "native"
     assert TabularLearner(mdp, make_qirl(), hp, 10).backend == "fused"
+
+
+@pytest.mark.parametrize("phases", ["pi", "random"])
+def test_native_amplify_equals_the_operator(phases):
+    """native.amplify against operator.amplify (itself checked against the dense oracle), L up to 40
+    (both the recurrence, L <= 16, and the closed form), masked entries, g = 0 and g = 1 rows."""
+    from qirl_torch import amplify
+    from qirl_torch.operator import _amplify
+    from test_fast import _random_rows
+
+    g = torch.Generator().manual_seed(5)
+    n, a = 3000, 5
+    rows, action = _random_rows(n, a, torch.complex64, g)
+    L = torch.randint(0, 41, (n,), generator=g)
+    if phases == "pi":
+        phi1 = phi2 = math.pi
+    else:
+        phi1 = torch.rand(n, generator=g, dtype=torch.float64) * math.pi
+        phi2 = torch.rand(n, generator=g, dtype=torch.float64) * math.pi
+    ref = amplify(rows, action, L, phi1, phi2)
+    out = native.amplify(rows, action, L, phi1, phi2)
+    small = L <= 6
+    torch.testing.assert_close(out[small], ref[small], atol=3e-6, rtol=0)
+    # larger L at g near 1 is ill-conditioned in float32 (a last-bit change of b grows ~L / b): there
+    # the native rows must be as close to the complex128 result as the readable complex64 rows are
+    truth = _amplify(rows.to(torch.complex128), action, L, phi1, phi2)
+    for lo, hi in ((7, 16), (17, 40)):
+        m = (L >= lo) & (L <= hi)
+        err_native = (out[m] - truth[m]).abs().max()
+        err_readable = (ref[m] - truth[m]).abs().max()
+        assert err_native <= 1.5 * err_readable + 1e-6, (lo, hi, float(err_native), float(err_readable))
+    assert (out[rows == 0] == 0).all()  # masked actions stay exactly zero
+    with pytest.raises(ValueError, match="complex64"):
+        native.amplify(rows.to(torch.complex128), action, L)
