@@ -76,10 +76,9 @@ def main():
 
     results = {}
     for name in methods:
-        # The paper's rule traps many learners in long episodes; the compiled step pays for itself there.
-        backend = "compiled" if name == "qirl-paper" else "auto"
+        # backend "auto": the C kernel (qirl_torch.native) for paper-sized runs, the fused step for short ones
         res = run_study(mdp, make_algorithm(name, mdp), hp, episodes, max_episode_steps=args.max_episode_steps,
-                        eval_every=100, backend=backend)
+                        eval_every=100)
         results[name] = res
         print(f"  {name:13s} {res.seconds:7.1f} s, {res.total_steps} lockstep steps")
 

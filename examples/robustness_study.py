@@ -88,11 +88,9 @@ def main():
     t_start = time.perf_counter()
     for gname, mdp in graphs:
         for m in methods:
-            # the paper's rule traps many learners in long episodes: the compiled step pays for itself there
-            # (not in --quick mode, where the one-off compilation would cost more than it saves)
-            backend = "compiled" if m in ("paper", "paper+cap") and not args.quick else "auto"
+            # backend "auto": the C kernel (qirl_torch.native) for long runs, the fused step for short ones
             res = run_study(mdp, make_algorithm(m, mdp), hp, episodes, max_episode_steps=args.max_episode_steps,
-                            eval_every=100, backend=backend)
+                            eval_every=100)
             settled = res.settled_episode.reshape(shape).numpy()
             raw.setdefault(m, {})[gname] = {
                 "optimal": res.final_optimal.reshape(shape).numpy(),
