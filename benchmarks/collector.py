@@ -8,7 +8,7 @@ step-for-step equivalent of the native learner, docs/torchrl.md). Both run the s
 limit (200 steps) and the same per-learner hyperparameters.
 
     python benchmarks/collector.py [--batches 1024 16384] [--frames-per-learner 40] [--T 1 10]
-                                   [--native-backends fused compiled] [--json out.json]
+                                   [--native-backends fused compiled native] [--json out.json]
 """
 
 from __future__ import annotations
@@ -42,7 +42,7 @@ def native_rate(mdp, batch: int, steps: int, backend: str) -> tuple[float, float
     # B = 16384 would be 200 GB of records)
     learner = TabularLearner(mdp, QiRL(), hparams(batch), num_episodes=1000, max_episode_steps=MAX_EPISODE_STEPS,
                              backend=backend)
-    return time_learner(learner, steps)
+    return time_learner(learner, steps * 50 if backend == "native" else steps)  # native: no per-step dispatch
 
 
 def collector_rate(mdp, batch: int, steps: int, T: int) -> float:
