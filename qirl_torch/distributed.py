@@ -5,8 +5,9 @@ numbers from per-learner counter-based streams (:mod:`qirl_torch.rng`), so a stu
 cut into chunks gives, learner for learner, the same result as one run: :func:`run_study` merges
 the chunks' records and tables along the batch dimension (``torch.cat``, in order), and the merged
 ``total_steps`` is the largest chunk's, which is also the one-run value (the finished-check runs at
-the same step counts in every run). Exactness holds for the ``"readable"`` and ``"fused"``
-backends (``backend=`` in ``learner_kwargs``); the ``"compiled"`` backend agrees with them to 1e-6
+the same step counts in every run). Exactness holds for the ``"readable"``, ``"fused"`` and
+``"native"`` backends (``backend=`` in ``learner_kwargs``; native learners do not depend on their
+batch at all); the ``"compiled"`` backend agrees with them to 1e-6
 per step (docs/benchmarks.md), so compiled chunks match a compiled single run to that tolerance,
 not bit for bit (Inductor's code for a chunk size is not the code for the full batch). Use it when one machine's cores or memory are not enough (many
 thousands of learners x long runs); on one machine a single batched run is faster.

@@ -172,3 +172,15 @@ def test_native_amplify_equals_the_operator(phases):
     assert (out[rows == 0] == 0).all()  # masked actions stay exactly zero
     with pytest.raises(ValueError, match="complex64"):
         native.amplify(rows.to(torch.complex128), action, L)
+
+
+def test_chunked_study_merges_exactly():
+    """qirl_torch.distributed in chunks (local executor) equals one native run, bit for bit."""
+    from qirl_torch.distributed import run_study
+
+    mdp = load_markov58()
+    hp = Hyperparameters.grid(eta=[0.03, 0.09], start_state=[1, 19], seed=range(40))  # 160 learners
+    one = TabularLearner(mdp, make_qirl("paper"), hp, 25, 300, backend="native").run()
+    chunked = run_study(mdp, make_qirl("paper"), hp, 25, chunk_size=64, executor="local", max_episode_steps=300,
+                        backend="native")
+    assert_same_run(one, chunked)
