@@ -20,8 +20,9 @@ Supported (:func:`supports`): QiRL with :class:`~qirl_torch.schedules.PaperSched
 default dtypes (complex64 amplitudes, float32 values and Q) on the CPU, at most 64 actions and
 outcomes. Anything else runs on the other backends.
 
-The C file is compiled once per source version with the system C compiler (``cc``, as Inductor
-needs one) into ``$QIRL_NATIVE_CACHE`` (default ``~/.cache/qirl_torch``); about a second.
+The C file is compiled once per source version and CPU with the system C compiler (``cc``, as
+Inductor needs one; flags in :func:`_flags`) into ``$QIRL_NATIVE_CACHE`` (default
+``~/.cache/qirl_torch``); about a second.
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ import ctypes
 import hashlib
 import math
 import os
+import platform
 import shutil
 import subprocess
 import tempfile
@@ -81,6 +83,27 @@ def _compiler() -> str | None:
     return next((c for c in (os.environ.get("CC"), "cc", "gcc", "clang") if c and shutil.which(c)), None)
 
 
+def _cpu_fingerprint() -> bytes:
+    """The CPU model and feature flags (Linux), so a cache shared by different machines never hands
+    one a library built with another's ``-march=native``."""
+    try:
+        with open("/proc/cpuinfo", "rb") as fh:
+            lines = [ln for ln in fh.read().splitlines() if ln.startswith((b"model name", b"flags"))]
+        return b"\n".join(sorted(set(lines)))
+    except OSError:
+        return platform.machine().encode()
+
+
+def _flags() -> list[str]:
+    """-ffp-contract=off: no fused multiply-adds (the readable path rounds every product);
+    -fopenmp-simd: the ``#pragma omp simd`` loops of the blocked amplify, no OpenMP runtime;
+    -march=native on Linux x86-64 (the cache key includes the CPU, see :func:`_cpu_fingerprint`)."""
+    flags = ["-O3", "-fPIC", "-shared", "-ffp-contract=off", "-fno-math-errno", "-fopenmp-simd"]
+    if platform.system() == "Linux" and platform.machine() in ("x86_64", "AMD64"):
+        flags.append("-march=native")
+    return flags
+
+
 def library():
     """The compiled kernel (``ctypes.CDLL``), building it on first use; raises ``RuntimeError``
     with the compiler's message when it cannot be built."""
@@ -90,8 +113,9 @@ def library():
             return _lib
         if _lib_error is not None:
             raise RuntimeError(_lib_error)
+        flags = _flags()
         with open(SOURCE, "rb") as fh:
-            digest = hashlib.sha256(fh.read()).hexdigest()[:16]
+            digest = hashlib.sha256(fh.read() + " ".join(flags).encode() + _cpu_fingerprint()).hexdigest()[:16]
         cache = os.environ.get("QIRL_NATIVE_CACHE", os.path.join(os.path.expanduser("~"), ".cache", "qirl_torch"))
         path = os.path.join(cache, f"qirl_native_{digest}.so")
         if not os.path.exists(path):
@@ -102,7 +126,7 @@ def library():
             os.makedirs(cache, exist_ok=True)
             fd, tmp = tempfile.mkstemp(suffix=".so", dir=cache)
             os.close(fd)
-            cmd = [cc, "-O2", "-fPIC", "-shared", "-ffp-contract=off", "-fno-math-errno", SOURCE, "-o", tmp, "-lm"]
+            cmd = [cc, *flags, SOURCE, "-o", tmp, "-lm"]
             done = subprocess.run(cmd, capture_output=True, text=True)
             if done.returncode != 0:
                 os.unlink(tmp)

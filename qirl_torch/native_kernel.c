@@ -414,10 +414,88 @@ void qirl_native_run(const Job *job, int64_t lo, int64_t hi) {
     for (int64_t b = lo; b < hi; b++) run_learner(job, b);
 }
 
+/* operator._amplify at phi1 = phi2 = pi on rows [lo, hi), in blocks of AMP_BLOCK rows so that the
+   per-row float64 work (g, b, the Grover recurrence) runs in SIMD lanes (#pragma omp simd, compiled
+   with -fopenmp-simd: no OpenMP runtime). Rows with L > GROVER_RECURRENCE_MAX go through amplify_row.
+   The arithmetic per row is amplify_row's (same operations, same order), so the results are equal. */
+#define AMP_BLOCK 16
+static inline __attribute__((always_inline)) void amplify_grover_rows(const float *rows, float *out,
+                                                                      const int64_t *action, const int64_t *iters,
+                                                                      const int64_t A, int64_t lo, int64_t hi) {
+    for (int64_t r0 = lo; r0 < hi; r0 += AMP_BLOCK) {
+        int64_t n = hi - r0 < AMP_BLOCK ? hi - r0 : AMP_BLOCK, maxL = 0, nrest = 0, rest[AMP_BLOCK], L[AMP_BLOCK];
+        float total[AMP_BLOCK], g_raw[AMP_BLOCK];
+        double g[AMP_BLOCK], b[AMP_BLOCK], x[AMP_BLOCK], y[AMP_BLOCK];
+#pragma omp simd
+        for (int64_t i = 0; i < n; i++) {
+            const float *row = rows + (r0 + i) * A * 2;
+            int64_t ac = action[r0 + i];
+            float t = 0.0f, p_ac = 0.0f;
+            for (int64_t a = 0; a < A; a++) {
+                float p = row[2 * a] * row[2 * a] + row[2 * a + 1] * row[2 * a + 1];
+                t += p;
+                p_ac = a == ac ? p : p_ac;
+            }
+            total[i] = t, g_raw[i] = p_ac;
+        }
+        for (int64_t i = 0; i < n; i++) {
+            L[i] = iters[r0 + i];
+            if (L[i] > GROVER_RECURRENCE_MAX) rest[nrest++] = r0 + i, L[i] = 0;
+            if (L[i] > maxL) maxL = L[i];
+        }
+#pragma omp simd
+        for (int64_t i = 0; i < n; i++) {
+            double t = total[i], gr = g_raw[i], left = t - gr;
+            g[i] = gr / t, b[i] = (left > 0 ? left : 0.0) / t, x[i] = 1.0, y[i] = 1.0;
+        }
+        for (int64_t k = 0; k < maxL; k++) {
+#pragma omp simd
+            for (int64_t i = 0; i < n; i++) { /* grover_scales' recurrence, lanes with L <= k idle */
+                double c = 1 - 2 * g[i], nx = c * x[i] + 2 * b[i] * y[i], ny = c * y[i] - 2 * g[i] * x[i];
+                int on = k < L[i];
+                x[i] = on ? nx : x[i], y[i] = on ? ny : y[i];
+            }
+        }
+#pragma omp simd
+        for (int64_t i = 0; i < n; i++) { /* scale_row with real factors */
+            const float *row = rows + (r0 + i) * A * 2;
+            float *dst = out + (r0 + i) * A * 2;
+            float fg = (float)x[i], fb = (float)y[i], norm_sq = 0.0f;
+            int64_t ac = action[r0 + i];
+            for (int64_t a = 0; a < A; a++) {
+                float s = a == ac ? fg : fb, re = row[2 * a] * s - row[2 * a + 1] * 0.0f, im = row[2 * a] * 0.0f + row[2 * a + 1] * s;
+                norm_sq += re * re + im * im;
+            }
+            float inv = 1.0f / sqrtf(norm_sq);
+            for (int64_t a = 0; a < A; a++) {
+                float s = a == ac ? fg : fb, re = row[2 * a] * s - row[2 * a + 1] * 0.0f, im = row[2 * a] * 0.0f + row[2 * a + 1] * s;
+                dst[2 * a] = re * inv, dst[2 * a + 1] = im * inv;
+            }
+        }
+        for (int64_t j = 0; j < nrest; j++) { /* large L: the closed form, row by row */
+            int64_t r = rest[j];
+            float power[MAX_ACTIONS], *dst = out + r * A * 2;
+            for (int64_t a = 0; a < A; a++) {
+                dst[2 * a] = rows[r * A * 2 + 2 * a], dst[2 * a + 1] = rows[r * A * 2 + 2 * a + 1];
+                power[a] = dst[2 * a] * dst[2 * a] + dst[2 * a + 1] * dst[2 * a + 1];
+            }
+            amplify_row(dst, power, A, action[r], iters[r], 1, 0.0, 0.0);
+        }
+    }
+}
+
 /* operator._amplify on rows [lo, hi) of a batch: rows/out [N, A, 2] float32 (out may be rows),
    action/iterations [N] int64, phi1/phi2 [N] float64 (unused when phases_pi). */
 void qirl_native_amplify(const float *rows, float *out, const int64_t *action, const int64_t *iters, int64_t A,
                          int64_t phases_pi, const double *phi1, const double *phi2, int64_t lo, int64_t hi) {
+    if (phases_pi) { /* the common action counts as constants, so the inner loops unroll */
+        switch (A) {
+        case 2: amplify_grover_rows(rows, out, action, iters, 2, lo, hi); return;
+        case 4: amplify_grover_rows(rows, out, action, iters, 4, lo, hi); return;
+        case 8: amplify_grover_rows(rows, out, action, iters, 8, lo, hi); return;
+        default: amplify_grover_rows(rows, out, action, iters, A, lo, hi); return;
+        }
+    }
     float power[MAX_ACTIONS];
     for (int64_t r = lo; r < hi; r++) {
         const float *src = rows + r * A * 2;
