@@ -187,6 +187,13 @@ def supports_learner(learner) -> bool:
         return False
     if mdp.probs.dtype != torch.float32 or mdp.reward.dtype != torch.float32:
         return False
+    alg = learner.algorithm
+    if isinstance(alg, TDControl) and alg.mdp is not mdp:  # its lookahead model must be the env itself
+        fields = ("next_state", "probs", "reward", "action_mask", "terminal")
+        if not all(torch.equal(getattr(alg.mdp, f).cpu(), getattr(mdp, f)) for f in fields):
+            return False
+    if isinstance(alg, QLearning) and alg.action_mask.shape != mdp.action_mask.shape:
+        return False
     return all(t.dtype in (torch.float32, torch.complex64) for t in learner.tables.values())
 
 
@@ -211,8 +218,10 @@ class NativeRunner:
         job = _Job()
         job.S, job.A, job.K = mdp.num_states, mdp.num_actions, mdp.num_outcomes
         job.E, job.max_episode_steps = learner.num_episodes, learner.max_episode_steps
+        # the baselines select over their own action sets (QLearning's mask, TDControl's model)
+        select_mask = alg.action_mask if isinstance(alg, QLearning) else mdp.action_mask
         for name, t, dtype in (("next_state", mdp.next_state, torch.int64), ("probs", mdp.probs, torch.float32),
-                               ("reward", mdp.reward, torch.float32), ("action_mask", mdp.action_mask, torch.uint8),
+                               ("reward", mdp.reward, torch.float32), ("action_mask", select_mask, torch.uint8),
                                ("terminal", mdp.terminal, torch.uint8), ("goal", learner.goal_states, torch.uint8)):
             setattr(job, name, self._ptr(_c(t, dtype)))
         if is_matched(alg):

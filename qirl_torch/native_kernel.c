@@ -39,7 +39,7 @@ enum { TARGET_UP = 0, TARGET_SIGNED = 1 };
 typedef struct {
     /* sizes */
     int64_t S, A, K, E, max_episode_steps;
-    /* MDP: next_state/probs/reward [S, A, K], action_mask [S, A], terminal/goal [S] */
+    /* MDP: next_state/probs/reward [S, A, K], terminal/goal [S]; action_mask [S, A]: the baselines' action sets */
     const int64_t *next_state;
     const float *probs, *reward;
     const uint8_t *action_mask, *terminal, *goal;

@@ -184,3 +184,19 @@ def test_chunked_study_merges_exactly():
     chunked = run_study(mdp, make_qirl("paper"), hp, 25, chunk_size=64, executor="local", max_episode_steps=300,
                         backend="native")
     assert_same_run(one, chunked)
+
+
+def test_baselines_use_their_own_action_sets():
+    """QLearning selects over its own mask (here narrower than the MDP's), as the readable path does;
+    a TDControl whose model is another MDP is not run natively."""
+    from qirl_torch import QLearning, TDControl
+
+    mdp = small_chain()
+    mask = mdp.action_mask.clone()
+    mask[1:4, 1] = False  # never step back in the middle of the corridor
+    hp = hparams(8)
+    a = TabularLearner(mdp, QLearning(mask), hp, 15, 20, backend="readable").run()
+    b = TabularLearner(mdp, QLearning(mask), hp, 15, 20, backend="native").run()
+    assert_same_run(a, b, exact=False)
+    with pytest.raises(ValueError, match="native"):
+        TabularLearner(mdp, TDControl(small_chain(7)), Hyperparameters.create(2), 3, backend="native")
