@@ -295,6 +295,20 @@ class NativeRunner:
         return int(taken.max()) if B else 0
 
 
+_pool: ThreadPoolExecutor | None = None
+
+
+def _executor(threads: int) -> ThreadPoolExecutor:
+    """One pool for the process, rebuilt when torch's thread count changes."""
+    global _pool
+    with _lock:
+        if _pool is None or _pool._max_workers != threads:
+            if _pool is not None:
+                _pool.shutdown(wait=True)
+            _pool = ThreadPoolExecutor(threads, thread_name_prefix="qirl-native")
+        return _pool
+
+
 def _parallel(fn, n: int, chunk: int) -> None:
     """fn(lo, hi) over [0, n) in chunks, on one thread per torch thread (ctypes releases the GIL)."""
     chunks = [(lo, min(lo + chunk, n)) for lo in range(0, n, chunk)]
@@ -302,8 +316,7 @@ def _parallel(fn, n: int, chunk: int) -> None:
     if threads == 1:
         fn(0, n)
         return
-    with ThreadPoolExecutor(threads) as pool:
-        list(pool.map(lambda c: fn(*c), chunks))
+    list(_executor(torch.get_num_threads()).map(lambda c: fn(*c), chunks))
 
 
 def amplify(amplitudes: torch.Tensor, action: torch.Tensor, iterations, phi1=math.pi, phi2=math.pi) -> torch.Tensor:
