@@ -295,6 +295,8 @@ def report(path):
               f"{np.mean([r['train_s'] for r in rs]):.0f} |")
     img = os.path.join(ROOT, "docs", "img")
     for env in sorted({r["env"] for r in rows}):
+        if not any((env, 1.0, 1.0, m) in groups for m in METHODS):
+            continue  # no noise x1 / lr x1 runs here (a robustness-only file): keep the existing PNG
         fig, ax = plt.subplots(figsize=(6, 3.5))
         for m in METHODS:
             rs = groups.get((env, 1.0, 1.0, m))
