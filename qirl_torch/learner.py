@@ -41,7 +41,8 @@ DONE_CHECK_EVERY = 64
 
 CHECKPOINT_VERSION = 1
 
-#: ``backend="auto"`` compiles the fused step only for runs of at least this many learner-episodes
+#: Where the native C kernel does not apply (GPU, complex128, ...), ``backend="auto"`` compiles the
+#: fused step only for runs of at least this many learner-episodes
 #: (B * num_episodes): compilation costs 20-65 s on 2 cores and the compiled step saves roughly
 #: 0.5 us per learner-step over the eager fused one (docs/benchmarks.md), so it pays for itself
 #: only after ~5e7 learner-steps; at >= 10 steps per episode that is 5e6 learner-episodes.
@@ -52,19 +53,18 @@ COMPILE_MIN_BATCH = 256
 
 
 def choose_backend(algorithm, batch_size: int, device, num_episodes: int = 1, native_ok: bool = False) -> str:
-    """The ``"auto"`` backend. Runs of at least ``COMPILE_MIN_WORK`` learner-episodes
-    (``batch_size * num_episodes``) take the fastest path: ``"native"`` where ``native_ok`` (the C
-    kernel supports the learner and builds here, :func:`qirl_torch.native.supports_learner`), else
-    ``"compiled"`` from ``COMPILE_MIN_BATCH`` learners up when ``torch.compile`` works (it pays for
-    its compilation only then). Shorter runs take ``"fused"``, the bit-exact fast path; algorithms
-    the fused step does not know take ``"readable"``."""
+    """The ``"auto"`` backend: ``"native"`` where ``native_ok`` (the C kernel supports the learner
+    and builds here, :func:`qirl_torch.native.supports_learner`: CPU, default dtypes), at any size,
+    since it has no compilation to amortise; otherwise ``"compiled"`` for runs of at least
+    ``COMPILE_MIN_WORK`` learner-episodes from ``COMPILE_MIN_BATCH`` learners up when
+    ``torch.compile`` works (it pays for its compilation only then), else ``"fused"``, the
+    bit-exact fast path. Algorithms the fused step does not know take ``"readable"``."""
     if not supports(algorithm):
         return "readable"
-    if batch_size * num_episodes >= COMPILE_MIN_WORK:
-        if native_ok:
-            return "native"
-        if batch_size >= COMPILE_MIN_BATCH and compile_available():
-            return "compiled"
+    if native_ok:
+        return "native"
+    if batch_size * num_episodes >= COMPILE_MIN_WORK and batch_size >= COMPILE_MIN_BATCH and compile_available():
+        return "compiled"
     return "fused"
 
 
@@ -153,8 +153,7 @@ class TabularLearner:
 
     def _resolve_backend(self, backend: str) -> str:
         if backend == "auto":
-            work = self.hp.batch_size * self.num_episodes
-            native_ok = work >= COMPILE_MIN_WORK and native.supports_learner(self) and native.available()
+            native_ok = native.supports_learner(self) and native.available()
             return choose_backend(self.algorithm, self.hp.batch_size, self.mdp.device, self.num_episodes, native_ok)
         if backend == "native":
             if not native.supports_learner(self):

@@ -112,16 +112,23 @@ def test_td_study_learns_the_shortest_paths_on_the_chain():
     assert torch.equal(res.shortest, torch.tensor([15, 15, 15, 8, 8, 8, 9, 9, 9, 11, 11, 11]))
 
 
-def test_fast_backends_never_substitute_the_paper_rule_for_matched():
+@pytest.mark.parametrize("backend", ["auto", "fused", "native"])
+def test_fast_backends_never_substitute_the_paper_rule_for_matched(backend):
+    """The fast backends run the matched rule, not the paper's. Compared on |alpha|^2: rows driven
+    to g = 1 - 1e-7 make the matched step ill-conditioned in float32 (its u = (t - g) / (4 g b (1 + s))
+    cancels), so there the native backend's phases drift from the readable ones by up to 0.05 in
+    this run and its tiny probabilities by 2e-9 (b = 1.9e-9 against 3.8e-9), while the steps agree;
+    no measurement sees the phases, and Q acts on a row only through g, b and per-subspace factors."""
     mdp = small_chain()
     hp = Hyperparameters.create(4, seed=torch.arange(4), eta=0.3)
-    auto = TabularLearner(mdp, make_qirl("matched"), hp, 30, 30)
+    fast = TabularLearner(mdp, make_qirl("matched"), hp, 30, 30, backend=backend)
     readable = TabularLearner(mdp, make_qirl("matched"), hp, 30, 30, backend="readable")
-    a, r = auto.run(), readable.run()
+    a, r = fast.run(), readable.run()
     assert torch.equal(a.steps, r.steps)
-    torch.testing.assert_close(a.tables["amplitudes"], r.tables["amplitudes"])
-    paper = TabularLearner(mdp, make_qirl("paper"), hp, 30, 30).run()
-    assert not torch.equal(paper.tables["amplitudes"], a.tables["amplitudes"])
+    torch.testing.assert_close(probabilities(a.tables["amplitudes"]), probabilities(r.tables["amplitudes"]),
+                               atol=1e-6, rtol=0)
+    paper = TabularLearner(mdp, make_qirl("paper"), hp, 30, 30, backend=backend).run()
+    assert not torch.allclose(probabilities(paper.tables["amplitudes"]), probabilities(a.tables["amplitudes"]), atol=1e-3)
 
 
 @pytest.mark.parametrize("method", ["matched", "q_learning"])

@@ -218,8 +218,11 @@ def test_backend_choice_and_errors():
     with pytest.raises(TypeError, match="does not support"):
         FusedStep(_FakeLearner())
     hp = Hyperparameters.create(2, phi1=math.pi, phi2=math.pi)
-    assert TabularLearner(mdp, QiRL(), hp, 5).backend == "fused"
-    assert TabularLearner(mdp, make_qirl(), hp, 5).backend == "fused"  # the default configuration
+    from qirl_torch import native
+
+    expected = "native" if native.available() else "fused"  # auto: the C kernel wherever it applies
+    assert TabularLearner(mdp, QiRL(), hp, 5).backend == expected
+    assert TabularLearner(mdp, make_qirl(), hp, 5).backend == expected  # the default configuration
 
 
 class _FakeLearner:

@@ -10,7 +10,7 @@ from qirl_envs import load_markov58
 from qirl_torch import Hyperparameters, QiRL, TabularLearner
 from qirl_torch import native
 from qirl_torch.configs import make_qirl
-from qirl_torch.learner import COMPILE_MIN_WORK, choose_backend
+from qirl_torch.learner import choose_backend
 from test_fast import GRID, assert_same_run, hparams, make
 
 pytestmark = pytest.mark.skipif(not native.available(), reason="the native backend needs a C compiler (cc)")
@@ -131,13 +131,13 @@ def test_unsupported_learners_are_refused_with_the_reason():
     assert not native.supports(QiRL(schedule=lambda r, v, p, k: torch.zeros_like(r, dtype=torch.int64)))
 
 
-def test_auto_takes_native_for_long_runs_only():
+def test_auto_takes_native_where_supported():
     mdp = small_chain()
-    assert choose_backend(QiRL(), 4, mdp.device, COMPILE_MIN_WORK // 4, native_ok=True) == "native"
-    assert choose_backend(QiRL(), 4, mdp.device, 10, native_ok=True) == "fused"
+    assert choose_backend(QiRL(), 4, mdp.device, 10, native_ok=True) == "native"
+    assert choose_backend(QiRL(), 4, mdp.device, 10, native_ok=False) == "fused"
     hp = Hyperparameters.create(4)
-    assert TabularLearner(mdp, make_qirl(), hp, COMPILE_MIN_WORK // 4).backend == "native"
-    assert TabularLearner(mdp, make_qirl(), hp, 10).backend == "fused"
+    assert TabularLearner(mdp, make_qirl(), hp, 10).backend == "native"
+    assert TabularLearner(mdp, QiRL(dtype=torch.complex128), hp, 10).backend == "fused"  # not native: complex128
 
 
 @pytest.mark.parametrize("phases", ["pi", "random"])
