@@ -5,8 +5,8 @@ Prints a table (episode at which the greedy path settles on the shortest path, f
 and saves a plot: steps per episode vs episode from each start (Fig. 3 analogue) and the fraction
 of learners whose greedy path is the shortest vs the learning rate (Fig. 4 analogue).
 
-    python examples/markov58.py --quick          # about a few minutes on 2 CPU cores
-    python examples/markov58.py                  # the paper's scale: 12 rates x 4 starts x 100 seeds
+    python examples/markov58.py --quick          # about 10 s on 2 CPU cores (native backend)
+    python examples/markov58.py                  # the paper's scale: 12 rates x 4 starts x 100 seeds (~150 s)
 
 Definitions (greedy path, settled, ...) are in qirl_torch/evaluation.py; results and their reading
 are in docs/results-markov58.md.

@@ -12,7 +12,7 @@ learning rates x start states x seeds. Metrics (definitions in qirl_torch/evalua
 Summaries: interquartile mean (IQM) with 95% stratified percentile-bootstrap CIs (scipy), strata =
 graphs; proportions with Wilson intervals.
 
-    python examples/robustness_study.py --quick      # a few minutes on 2 CPU cores
+    python examples/robustness_study.py --quick      # about 10 s on 2 CPU cores (native backend)
     python examples/robustness_study.py              # 1 + 20 graphs, 12 rates, 4 starts, 100 seeds
 
 Writes outputs/robustness/{results.json, *.png}; docs/results-robustness.md reads them.
