@@ -123,16 +123,21 @@ def library():
             if cc is None:
                 _lib_error = "no C compiler (cc, gcc or clang) found for the native backend"
                 raise RuntimeError(_lib_error)
-            os.makedirs(cache, exist_ok=True)
-            fd, tmp = tempfile.mkstemp(suffix=".so", dir=cache)
-            os.close(fd)
-            cmd = [cc, *flags, SOURCE, "-o", tmp, "-lm"]
-            done = subprocess.run(cmd, capture_output=True, text=True)
-            if done.returncode != 0:
-                os.unlink(tmp)
-                _lib_error = f"building the native backend failed ({' '.join(cmd)}):\n{done.stderr}"
-                raise RuntimeError(_lib_error)
-            os.replace(tmp, path)  # atomic: concurrent builders each write their own file
+            cmd = [cc, *flags, SOURCE, "-o", "<tmp>", "-lm"]
+            try:
+                os.makedirs(cache, exist_ok=True)
+                fd, tmp = tempfile.mkstemp(suffix=".so", dir=cache)
+                os.close(fd)
+                cmd[-2] = tmp
+                done = subprocess.run(cmd, capture_output=True, text=True)
+                if done.returncode != 0:
+                    os.unlink(tmp)
+                    _lib_error = f"building the native backend failed ({' '.join(cmd)}):\n{done.stderr}"
+                    raise RuntimeError(_lib_error)
+                os.replace(tmp, path)  # atomic: concurrent builders each write their own file
+            except OSError as exc:  # e.g. a read-only cache folder: set QIRL_NATIVE_CACHE
+                _lib_error = f"building the native backend in {cache!r} failed: {exc}"
+                raise RuntimeError(_lib_error) from exc
         lib = ctypes.CDLL(path)
         lib.qirl_native_run.argtypes = [ctypes.POINTER(_Job), _i64, _i64]
         lib.qirl_native_run.restype = None

@@ -200,3 +200,16 @@ def test_baselines_use_their_own_action_sets():
     assert_same_run(a, b, exact=False)
     with pytest.raises(ValueError, match="native"):
         TabularLearner(mdp, TDControl(small_chain(7)), Hyperparameters.create(2), 3, backend="native")
+
+
+def test_unbuildable_kernel_falls_back_to_fused_with_a_warning(monkeypatch, tmp_path):
+    """No compiler (or an unwritable cache): backend='native' runs 'fused' and says so."""
+    monkeypatch.setattr(native, "_lib", None)
+    monkeypatch.setattr(native, "_lib_error", None)
+    monkeypatch.setattr(native, "_compiler", lambda: None)
+    monkeypatch.setenv("QIRL_NATIVE_CACHE", str(tmp_path / "empty"))
+    assert not native.available()
+    with pytest.warns(RuntimeWarning, match="native backend cannot be built"):
+        learner = TabularLearner(small_chain(), QiRL(), Hyperparameters.create(2), 3, backend="native")
+    assert learner.backend == "fused"
+    assert TabularLearner(small_chain(), QiRL(), Hyperparameters.create(2), 3).backend == "fused"  # auto
