@@ -17,9 +17,10 @@
  * may be added in another order, so it agrees with the readable path to float rounding per step
  * (tests/test_native.py: 1e-6 on the tables), not bit for bit: the same standard as "compiled".
  *
- * Entry point: qirl_native_run(job, lo, hi) runs learners [lo, hi) of the batch described by job.
- * The Python side (qirl_torch/native.py) builds the job from the learner's tensors and calls it
- * from a thread pool on chunks of learners.
+ * Entry points: qirl_native_run(job, lo, hi) runs learners [lo, hi) of the batch described by job;
+ * qirl_native_amplify(...) is operator._amplify on a batch of rows. The Python side
+ * (qirl_torch/native.py) builds the arguments from tensors and calls them from a thread pool on
+ * chunks of learners or rows.
  */
 
 #include <math.h>
