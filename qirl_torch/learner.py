@@ -242,9 +242,7 @@ class TabularLearner:
         in segments of ``checkpoint_every`` steps when checkpointing. The counter ends where the
         lockstep loop would end it (it checks for the end every :data:`DONE_CHECK_EVERY` steps)."""
         if self._native is None:
-            from .native import NativeRunner
-
-            self._native = NativeRunner(self)
+            self._native = native.NativeRunner(self)
         limit = math.inf if max_steps is None else max_steps
         start, done = self.counter, 0  # done: lockstep steps since the start of this call
         while done < limit:
