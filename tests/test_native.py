@@ -37,7 +37,7 @@ def test_native_run_equals_readable(name, phases):
     for mdp in (small_chain(), random_mdp()):
         ref, nat = pair(mdp, name, hp)
         assert nat.backend == "native"
-        if phases == "pi":  # the closed form of eq. (12), not the readable 2x2 algebra: see below
+        if phases == "pi":  # Grover factors by recurrence (L <= 16) or eq. (12), not the 2x2 algebra
             assert_every_step_agrees(ref, nat, 240)
             continue
         assert_same_run(ref.run(), nat.run(), exact=False)
