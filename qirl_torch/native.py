@@ -41,8 +41,9 @@ from concurrent.futures import ThreadPoolExecutor
 import torch
 
 from .baselines import QLearning, TDControl
-from .configs import MatchedQiRL
+from . import rng
 from .fast import is_matched
+from .fast import supports as fast_supports
 from .phase_matching import DEFAULT_MAX_ITERATIONS, SignedTargetSchedule
 from .qirl import QiRL
 from .schedules import GroverCap, MaxClamp, PaperSchedule, TruncatedSchedule
@@ -163,7 +164,7 @@ def available() -> bool:
 def _schedule_code(schedule) -> tuple[int, list] | None:
     """(base kind, wrappers innermost first as (kind, arg)) or None when not supported."""
     wrappers = []
-    while isinstance(schedule, (GroverCap, MaxClamp)) and type(schedule) in (GroverCap, MaxClamp):
+    while type(schedule) in (GroverCap, MaxClamp):
         wrappers.append((0, 0) if type(schedule) is GroverCap else (1, schedule.max_iterations))
         schedule = schedule.inner
     if type(schedule) not in (PaperSchedule, TruncatedSchedule) or len(wrappers) > MAX_WRAPPERS:
@@ -172,14 +173,14 @@ def _schedule_code(schedule) -> tuple[int, list] | None:
 
 
 def supports(algorithm) -> bool:
-    """Whether the native kernel knows ``algorithm`` (see the module docstring)."""
-    if is_matched(algorithm):
-        return algorithm.dtype == torch.complex64
-    if isinstance(algorithm, QiRL):
-        cls = type(algorithm)
-        plain = all(getattr(cls, m) is getattr(QiRL, m) for m in ("act", "update", "reinforce"))
-        return plain and algorithm.dtype == torch.complex64 and _schedule_code(algorithm.schedule) is not None
-    return type(algorithm) in (TDControl, QLearning)
+    """Whether the native kernel knows ``algorithm``: what the fused step knows
+    (:func:`qirl_torch.fast.supports`), QiRL with complex64 tables, and for the paper's rule a
+    schedule built from the Paper/Truncated schedules, GroverCap and MaxClamp."""
+    if not fast_supports(algorithm):
+        return False
+    if isinstance(algorithm, QiRL):  # MatchedQiRL included
+        return algorithm.dtype == torch.complex64 and (is_matched(algorithm) or _schedule_code(algorithm.schedule) is not None)
+    return True
 
 
 def supports_learner(learner) -> bool:
@@ -252,8 +253,6 @@ class NativeRunner:
         for name in ("eta", "gamma", "k", "phi1", "phi2", "epsilon", "temperature"):
             setattr(job, name, self._ptr(_c(getattr(hp, name), torch.float64)))
         job.start_state = self._ptr(_c(hp.start_state, torch.int64))
-        from . import rng
-
         for name, stream in (("key_action", rng.STREAM_ACTION), ("key_transition", rng.STREAM_TRANSITION),
                              ("key_explore", rng.STREAM_EXPLORE), ("key_explore_action", rng.STREAM_EXPLORE_ACTION)):
             setattr(job, name, self._ptr(_c(learner.keys[stream], torch.int64)))
