@@ -38,6 +38,19 @@ def print_table(rows: list[dict], columns: list[str]) -> None:
         print(" | ".join(str(r.get(c, "")).ljust(widths[c]) for c in columns))
 
 
+def add_row(rows: list[dict], row: dict) -> None:
+    """Append ``row`` and print it at once (long benchmarks show progress)."""
+    rows.append(row)
+    print(" | ".join(str(v) for v in row.values()), flush=True)
+
+
+def finish(rows: list[dict], json_path: str | None, **payload) -> None:
+    """The closing table of a benchmark, and its JSON (``rows`` plus ``payload``) when asked for."""
+    print()
+    print_table(rows, list(rows[0]))
+    write_json(json_path, {**payload, "rows": rows})
+
+
 def write_json(path: str | None, payload: dict) -> None:
     if path:
         with open(path, "w") as fh:

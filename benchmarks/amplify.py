@@ -25,7 +25,7 @@ import torch
 
 sys.path.insert(0, os.path.dirname(__file__))
 
-from _common import best_time, load, print_table, write_json  # noqa: E402
+from _common import add_row, best_time, finish, load  # noqa: E402
 from qirl_torch import native  # noqa: E402
 from qirl_torch.fast_amplify import amplify_fast  # noqa: E402
 from qirl_torch.operator import _amplify  # noqa: E402
@@ -69,17 +69,14 @@ def main(argv=None):
         t_copy = best_time(lambda: rows.clone())
         dn = min(n, 1 << 16)  # the dense form is O(A^2) memory per row: time a slice, scale per row
         t_dense = best_time(lambda: dense_amplify(rows[:dn], action[:dn], math.pi, math.pi)) * n / dn
-        rows_out.append({"A": a, "rows": n, "copy GB/s": f"{nbytes / t_copy / 1e9:.2f}",
-                         "compiled rows/s": f"{n / t_fast:.3g}", "compiled GB/s": f"{nbytes / t_fast / 1e9:.2f}",
-                         "compiled/copy": f"{t_copy / t_fast:.2f}", "native rows/s": f"{n / t_native:.3g}",
-                         "native GB/s": f"{nbytes / t_native / 1e9:.2f}", "native/copy": f"{t_copy / t_native:.2f}",
-                         "native max |diff|": f"{err_native:.1e}", "eager rows/s": f"{n / t_amp:.3g}",
-                         "eager/copy": f"{t_copy / t_amp:.3f}", "dense rows/s": f"{n / t_dense:.3g}",
-                         "max |diff|": f"{err:.1e}", "compile s": f"{compile_s:.0f}", "load": load()})
-        print(" | ".join(str(v) for v in rows_out[-1].values()), flush=True)
-    print()
-    print_table(rows_out, list(rows_out[0]))
-    write_json(args.json, {"rows": rows_out})
+        add_row(rows_out, {"A": a, "rows": n, "copy GB/s": f"{nbytes / t_copy / 1e9:.2f}",
+                           "compiled rows/s": f"{n / t_fast:.3g}", "compiled GB/s": f"{nbytes / t_fast / 1e9:.2f}",
+                           "compiled/copy": f"{t_copy / t_fast:.2f}", "native rows/s": f"{n / t_native:.3g}",
+                           "native GB/s": f"{nbytes / t_native / 1e9:.2f}", "native/copy": f"{t_copy / t_native:.2f}",
+                           "native max |diff|": f"{err_native:.1e}", "eager rows/s": f"{n / t_amp:.3g}",
+                           "eager/copy": f"{t_copy / t_amp:.3f}", "dense rows/s": f"{n / t_dense:.3g}",
+                           "max |diff|": f"{err:.1e}", "compile s": f"{compile_s:.0f}", "load": load()})
+    finish(rows_out, args.json)
 
 
 if __name__ == "__main__":

@@ -24,7 +24,7 @@ import torch
 sys.path.insert(0, os.path.dirname(__file__))
 os.environ.setdefault("RL_LOGGING_LEVEL", "WARNING")
 
-from _common import load, print_table, time_learner, write_json  # noqa: E402
+from _common import add_row, finish, load, time_learner  # noqa: E402
 from qirl_envs import MARKOV58_STARTS, TabularEnv, load_markov58  # noqa: E402
 from qirl_torch import Hyperparameters, QiRL, TabularLearner  # noqa: E402
 
@@ -83,18 +83,14 @@ def main(argv=None):
         for backend in args.native_backends:
             rate, warm = native_rate(mdp, batch, args.frames_per_learner, backend)
             native[backend] = rate
-            rows.append({"path": f"native {backend}", "B": batch, "frames/s": f"{rate:.3g}", "vs best native": "",
-                         "warm-up s": f"{warm:.1f}", "load": load()})
-            print(" | ".join(str(v) for v in rows[-1].values()), flush=True)
+            add_row(rows, {"path": f"native {backend}", "B": batch, "frames/s": f"{rate:.3g}", "vs best native": "",
+                           "warm-up s": f"{warm:.1f}", "load": load()})
         best = max(native.values())
         for T in args.T:
             rate = collector_rate(mdp, batch, args.frames_per_learner, T)
-            rows.append({"path": f"collector T={T}", "B": batch, "frames/s": f"{rate:.3g}",
-                         "vs best native": f"{best / rate:.1f}x slower", "warm-up s": "", "load": load()})
-            print(" | ".join(str(v) for v in rows[-1].values()), flush=True)
-    print()
-    print_table(rows, list(rows[0]))
-    write_json(args.json, {"rows": rows})
+            add_row(rows, {"path": f"collector T={T}", "B": batch, "frames/s": f"{rate:.3g}",
+                           "vs best native": f"{best / rate:.1f}x slower", "warm-up s": "", "load": load()})
+    finish(rows, args.json)
 
 
 if __name__ == "__main__":

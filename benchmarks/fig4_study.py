@@ -25,7 +25,7 @@ import time
 import torch
 
 sys.path.insert(0, os.path.dirname(__file__))
-from _common import load, print_table, write_json  # noqa: E402
+from _common import add_row, finish, load  # noqa: E402
 from qirl_envs import MARKOV58_STARTS, load_markov58  # noqa: E402
 from qirl_torch import Hyperparameters, TabularLearner, TDControl  # noqa: E402
 from qirl_torch.configs import make_qirl  # noqa: E402
@@ -57,15 +57,12 @@ def main(argv=None):
         res = learner.run()
         wall = time.perf_counter() - t
         full = first + (wall - first) * FULL_EPISODES / args.episodes  # the compilation counted once
-        rows.append({"algorithm": name, "learners": hp.batch_size, "episodes": args.episodes,
-                     "backend": learner.backend, "lockstep steps": res.total_steps,
-                     "learner-steps": int(res.steps.sum()), "wall s": f"{wall:.1f}", "first-steps s": f"{first:.1f}",
-                     "3000-episode s": f"{full:.0f}" + ("" if args.episodes == FULL_EPISODES else " (extrapolated)"),
-                     "threads": torch.get_num_threads(), "load": load()})
-        print(" | ".join(str(v) for v in rows[-1].values()), flush=True)
-    print()
-    print_table(rows, list(rows[0]))
-    write_json(args.json, {"rows": rows})
+        add_row(rows, {"algorithm": name, "learners": hp.batch_size, "episodes": args.episodes,
+                       "backend": learner.backend, "lockstep steps": res.total_steps,
+                       "learner-steps": int(res.steps.sum()), "wall s": f"{wall:.1f}", "first-steps s": f"{first:.1f}",
+                       "3000-episode s": f"{full:.0f}" + ("" if args.episodes == FULL_EPISODES else " (extrapolated)"),
+                       "threads": torch.get_num_threads(), "load": load()})
+    finish(rows, args.json)
 
 
 if __name__ == "__main__":

@@ -25,7 +25,7 @@ import torch
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "tests"))
 sys.path.insert(0, os.path.dirname(__file__))
 
-from _common import load, print_table, time_learner, write_json  # noqa: E402
+from _common import add_row, finish, load, time_learner  # noqa: E402
 from oracles import loop_learner, paper_schedule  # noqa: E402
 from qirl_envs import MARKOV58_STARTS, load_markov58  # noqa: E402
 from qirl_torch import Hyperparameters, TabularLearner  # noqa: E402
@@ -74,13 +74,10 @@ def main(argv=None):
             if backend == "native":  # no per-step dispatch: time many more steps per learner
                 steps = args.native_steps
             rate, warm = learner_rate(mdp, batch, backend, steps, args.config)
-            rows.append({"config": args.config, "backend": backend, "B": batch, "learner-steps/s": f"{rate:.3g}",
-                         "x loop": f"{rate / loop:.0f}", "us/lockstep": f"{batch / rate * 1e6:.0f}",
-                         "warm-up s": f"{warm:.1f}", "load": load()})
-            print(" | ".join(str(v) for v in rows[-1].values()), flush=True)
-    print()
-    print_table(rows, list(rows[0]))
-    write_json(args.json, {"loop_steps_per_s": loop, "rows": rows})
+            add_row(rows, {"config": args.config, "backend": backend, "B": batch, "learner-steps/s": f"{rate:.3g}",
+                           "x loop": f"{rate / loop:.0f}", "us/lockstep": f"{batch / rate * 1e6:.0f}",
+                           "warm-up s": f"{warm:.1f}", "load": load()})
+    finish(rows, args.json, loop_steps_per_s=loop)
 
 
 if __name__ == "__main__":

@@ -15,7 +15,7 @@ import subprocess
 import sys
 
 sys.path.insert(0, os.path.dirname(__file__))
-from _common import load, print_table, write_json  # noqa: E402
+from _common import add_row, finish, load  # noqa: E402
 
 CHILD = r"""
 import resource, sys, torch
@@ -49,13 +49,11 @@ def main(argv=None):
     for b in args.batches:
         peak, tables, state = measure(b, args.episodes, args.backend)
         extra = peak - base
-        rows.append({"B": b, "peak MiB": f"{peak / 2**20:.0f}", "above B=1 MiB": f"{extra / 2**20:.1f}",
-                     "bytes/learner": f"{extra / b:.0f}", "tables+records bytes/learner": f"{(tables + state) / b:.0f}",
-                     "ratio": f"{extra / (tables + state):.2f}", "load": load()})
-        print(" | ".join(str(v) for v in rows[-1].values()), flush=True)
+        add_row(rows, {"B": b, "peak MiB": f"{peak / 2**20:.0f}", "above B=1 MiB": f"{extra / 2**20:.1f}",
+                       "bytes/learner": f"{extra / b:.0f}", "tables+records bytes/learner": f"{(tables + state) / b:.0f}",
+                       "ratio": f"{extra / (tables + state):.2f}", "load": load()})
     print(f"\nfixed overhead (B = 1 process): {base / 2**20:.0f} MiB")
-    print_table(rows, list(rows[0]))
-    write_json(args.json, {"fixed_bytes": base, "rows": rows})
+    finish(rows, args.json, fixed_bytes=base)
 
 
 if __name__ == "__main__":
