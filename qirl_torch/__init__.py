@@ -2,6 +2,7 @@
 
 from .amplitudes import measure, most_probable_action, probabilities, sample_categorical, uniform_amplitudes
 from .baselines import QLearning, TDControl
+from .checkpoint_io import CheckpointError
 from .hyperparameters import Hyperparameters
 from .learner import LearnerResult, TabularLearner, train
 from .operator import amplification_factors, amplification_scales, amplify
@@ -20,6 +21,7 @@ from .qirl import QiRL
 from .schedules import GroverCap, MaxClamp, PaperSchedule, TruncatedSchedule, optimal_grover_iterations
 
 __all__ = [
+    "CheckpointError",
     "GroverCap",
     "Hyperparameters",
     "LearnerResult",

@@ -17,21 +17,22 @@ Records, per learner and episode (``[B, num_episodes]``): steps, return, success
 from __future__ import annotations
 
 import math
-import os
-import tempfile
 import warnings
 from dataclasses import dataclass
 
 import torch
 
 from qirl_envs.tabular import step as _mdp_step
+from qirl_envs.tabular import validate_mdp
 
 from . import rng
-from ._checks import check_index
 from . import native
+from .checkpoint_io import CheckpointError, read_checkpoint, require, write_checkpoint
 from .fast import FusedStep, compile_available, supports
 from .fast import BACKENDS as _BATCHED_BACKENDS
 from .hyperparameters import Hyperparameters
+from .validation import (action_set, check_algorithm, check_count, check_finite_result, check_hparams, check_learner,
+                         check_reachable_actions, specs)
 
 #: ``backend=`` values: the batched ones of :mod:`qirl_torch.fast` and the learner-major C kernel.
 BACKENDS = _BATCHED_BACKENDS + ("native",)
@@ -111,22 +112,25 @@ class TabularLearner:
                  value_dtype: torch.dtype = torch.float32, backend: str = "auto"):
         if not isinstance(hparams, Hyperparameters):
             raise TypeError(f"hparams must be Hyperparameters, got {type(hparams).__name__}")
-        for name, v in (("num_episodes", num_episodes), ("max_episode_steps", max_episode_steps)):
-            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-                raise ValueError(f"{name} must be an int >= 1, got {v!r}")
-        if stop_tolerance is not None and not stop_tolerance >= 0:
-            raise ValueError(f"stop_tolerance must be >= 0 or None, got {stop_tolerance!r}")
+        check_count(num_episodes, "num_episodes")
+        check_count(max_episode_steps, "max_episode_steps")
+        if stop_tolerance is not None and (isinstance(stop_tolerance, bool) or not isinstance(stop_tolerance, (int, float))
+                                           or not 0 <= stop_tolerance < math.inf):
+            raise ValueError(f"stop_tolerance must be a finite number >= 0 or None, got {stop_tolerance!r}")
+        validate_mdp(mdp)  # once: every successor index, probability and reward the backends will read
         device = mdp.device
         self.mdp, self.algorithm = mdp, algorithm
         self.hp = hparams.to(device)
-        check_index(self.hp.start_state, "start_state", mdp.num_states)
-        if mdp.terminal[self.hp.start_state].any():
-            bad = int(self.hp.start_state[mdp.terminal[self.hp.start_state]][0])
-            raise ValueError(f"start_state {bad} is a terminal state")
+        check_hparams(self.hp, mdp)
+        check_algorithm(algorithm, mdp)
+        check_reachable_actions(mdp, self.hp.start_state, action_set(algorithm, mdp), repr(algorithm))
         self.num_episodes, self.max_episode_steps = num_episodes, max_episode_steps
-        self.goal_states = mdp.terminal if goal_states is None else goal_states.to(device)
-        if self.goal_states.shape != (mdp.num_states,) or self.goal_states.dtype != torch.bool:
-            raise ValueError(f"goal_states must be bool [{mdp.num_states}], got {self.goal_states.dtype} {tuple(self.goal_states.shape)}")
+        if goal_states is None:
+            goal_states = mdp.terminal
+        if not isinstance(goal_states, torch.Tensor) or goal_states.shape != (mdp.num_states,) or goal_states.dtype != torch.bool:
+            raise ValueError(f"goal_states must be bool [{mdp.num_states}], got {getattr(goal_states, 'dtype', type(goal_states).__name__)} "
+                             f"{tuple(getattr(goal_states, 'shape', ()))}")
+        self.goal_states = goal_states.to(device)
         self.stop_tolerance = stop_tolerance
         if backend not in BACKENDS + ("auto",):
             raise ValueError(f"backend must be one of {BACKENDS + ('auto',)}, got {backend!r}")
@@ -149,6 +153,8 @@ class TabularLearner:
             "success": torch.zeros(B, E, dtype=torch.bool, device=device),
             "counter": torch.zeros((), dtype=torch.int64),
         }
+        # what run() checks the (replaceable) tables and state against
+        self._table_specs, self._state_specs = specs(self.tables), specs(self.state)
         self.backend = self._resolve_backend(backend)
 
     def _resolve_backend(self, backend: str) -> str:
@@ -170,8 +176,18 @@ class TabularLearner:
     def counter(self) -> int:
         return int(self.state["counter"])
 
+    def validate(self) -> None:
+        """Check everything a backend will read (:func:`qirl_torch.validation.check_learner`):
+        hyperparameters, tables and state. :meth:`run` calls it once per call, :meth:`step` every time."""
+        check_learner(self)
+
     def step(self) -> dict:
-        """One transition of every active learner; returns the algorithm's update info (``[B]`` each)."""
+        """One transition of every active learner (checked, readable); returns the algorithm's
+        update info (``[B]`` each)."""
+        self.validate()
+        return self._step()
+
+    def _step(self) -> dict:
         st, hp, mdp = self.state, self.hp, self.mdp
         counter = self.counter
         active = ~st["finished"]
@@ -217,10 +233,22 @@ class TabularLearner:
 
         With ``checkpoint_path``, the full learner state is written there atomically every
         ``checkpoint_every`` steps and at the end; :meth:`load_checkpoint` resumes it exactly.
+        Everything the backend reads is checked first (:meth:`validate`), and the tables after
+        (``FloatingPointError`` if the run made one non-finite, e.g. by float32 overflow).
         """
+        if max_steps is not None:
+            check_count(max_steps, "max_steps", minimum=0)
+        check_count(checkpoint_every, "checkpoint_every")
+        self.validate()
         if self.backend == "native":
-            return self._run_native(max_steps, checkpoint_path, checkpoint_every)
-        step = self.step
+            result = self._run_native(max_steps, checkpoint_path, checkpoint_every)
+        else:
+            result = self._run_batched(max_steps, checkpoint_path, checkpoint_every)
+        check_finite_result(self.tables, "learner.tables")
+        return result
+
+    def _run_batched(self, max_steps, checkpoint_path, checkpoint_every) -> LearnerResult:
+        step = self._step
         if self.backend != "readable":
             if self._fused is None:
                 self._fused = FusedStep(self, compiled=self.backend == "compiled")
@@ -277,49 +305,59 @@ class TabularLearner:
                 "tables": dict(self.tables), "state": dict(self.state), "hparams": self.hp.state_dict()}
 
     def load_state_dict(self, sd: dict) -> None:
-        """Restore a :meth:`state_dict`; the learner must have been built with the same set-up."""
+        """Restore a :meth:`state_dict`; the learner must have been built with the same set-up.
+
+        All or nothing: the set-up, every table and state entry's layout and values (indices in
+        range, counters within bounds, amplitudes finite and normalised, values finite) are checked
+        on copies (:meth:`validate`'s checks) before anything is assigned. Raises
+        :class:`~qirl_torch.checkpoint_io.CheckpointError` (a ``ValueError``) for a file of another
+        kind or set-up, ``ValueError``/``TypeError`` naming the bad entry and value otherwise."""
+        what = "checkpoint"
+        if not isinstance(sd, dict):
+            raise CheckpointError(f"a learner checkpoint must be a dict, got {type(sd).__name__}")
         if sd.get("version") != CHECKPOINT_VERSION:
-            raise ValueError(f"checkpoint version {sd.get('version')!r} is not {CHECKPOINT_VERSION}")
-        if sd["algorithm"] != self.algorithm.name:
-            raise ValueError(f"checkpoint is for algorithm {sd['algorithm']!r}, this learner runs {self.algorithm.name!r}")
+            raise CheckpointError(f"checkpoint version {sd.get('version')!r} is not {CHECKPOINT_VERSION} "
+                                  "(not a TabularLearner checkpoint?)")
+        if require(sd, "algorithm", str, what) != self.algorithm.name:
+            raise CheckpointError(f"checkpoint is for algorithm {sd['algorithm']!r}, this learner runs {self.algorithm.name!r}")
         for name, mine in (("num_episodes", self.num_episodes), ("max_episode_steps", self.max_episode_steps)):
-            if sd[name] != mine:
-                raise ValueError(f"checkpoint has {name}={sd[name]}, this learner {mine}")
-        for group, target in (("tables", self.tables), ("state", self.state)):
-            for key, value in target.items():
-                if key not in sd[group] or sd[group][key].shape != value.shape or sd[group][key].dtype != value.dtype:
-                    got = sd[group].get(key)
-                    raise ValueError(f"checkpoint {group}[{key!r}] is {None if got is None else (got.dtype, tuple(got.shape))}, "
-                                     f"expected {(value.dtype, tuple(value.shape))}")
+            if require(sd, name, int, what) != mine:
+                raise CheckpointError(f"checkpoint has {name}={sd[name]}, this learner {mine}")
+        copies = {}
+        for group in ("tables", "state"):
+            entries = require(sd, group, dict, what)
+            copies[group] = {key: t.to(self.mdp.device).clone(memory_format=torch.contiguous_format)
+                             if isinstance(t, torch.Tensor) and t.device.type != "meta" else t for key, t in entries.items()}
+        check_learner(self, copies["tables"], copies["state"], where=what)
+        hparams = require(sd, "hparams", dict, what)
         for key, value in self.hp.state_dict().items():
-            if not torch.equal(sd["hparams"][key].to(value.device), value):
-                raise ValueError(f"checkpoint hyperparameter {key!r} differs from this learner's")
+            got = hparams.get(key)
+            if not isinstance(got, torch.Tensor) or got.shape != value.shape or not torch.equal(got.to(value.device), value):
+                raise CheckpointError(f"checkpoint hyperparameter {key!r} differs from this learner's")
         for group, target in (("tables", self.tables), ("state", self.state)):
-            for key, value in target.items():
-                value.copy_(sd[group][key])
+            for key, value in copies[group].items():
+                _assign(target, key, value)
 
     def save_checkpoint(self, path: str) -> None:
-        """Write :meth:`state_dict` to ``path`` atomically (temporary file, then rename)."""
-        directory = os.path.dirname(os.path.abspath(path))
-        fd, tmp = tempfile.mkstemp(dir=directory, prefix=".ckpt-")
-        try:
-            with os.fdopen(fd, "wb") as fh:
-                torch.save(self.state_dict(), fh)
-            os.replace(tmp, path)
-        except BaseException:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-            raise
+        """Write :meth:`state_dict` to ``path`` atomically and durably
+        (:func:`qirl_torch.checkpoint_io.write_checkpoint`)."""
+        write_checkpoint(self.state_dict(), path)
 
     def load_checkpoint(self, path: str) -> None:
-        """Resume from a file written by :meth:`save_checkpoint` (loaded with ``weights_only=True``)."""
-        if not os.path.exists(path):
-            raise FileNotFoundError(f"no checkpoint at {path!r}")
-        try:
-            sd = torch.load(path, weights_only=True, map_location=self.mdp.device)
-        except Exception as exc:  # truncated or corrupted file
-            raise ValueError(f"checkpoint {path!r} could not be read: {exc}") from exc
-        self.load_state_dict(sd)
+        """Resume from a file written by :meth:`save_checkpoint` (``torch.load(weights_only=True)``,
+        then :meth:`load_state_dict`: nothing changes unless the whole file is valid)."""
+        self.load_state_dict(read_checkpoint(path, map_location=self.mdp.device, kind="TabularLearner"))
+
+
+def _assign(group: dict, key: str, value: torch.Tensor) -> None:
+    """Copy a checked ``value`` into the tensor in place (what compiled steps and runners hold), or
+    put it there when the current one was replaced by another layout."""
+    current = group.get(key)
+    if isinstance(current, torch.Tensor) and current.shape == value.shape and current.dtype == value.dtype \
+            and current.device == value.device and current.is_contiguous():
+        current.copy_(value)
+    else:
+        group[key] = value
 
 
 def train(mdp, algorithm, hparams: Hyperparameters, num_episodes: int, **kwargs) -> LearnerResult:

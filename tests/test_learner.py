@@ -9,6 +9,7 @@ import torch
 from conftest import random_mdp, small_chain
 from oracles import loop_learner, paper_schedule
 from qirl_torch import Hyperparameters, QiRL, QLearning, TabularLearner, TDControl
+from qirl_torch.checkpoint_io import CheckpointError
 from qirl_torch.schedules import PaperSchedule
 
 ALGORITHMS = ["qirl", "td_epsilon_greedy", "td_boltzmann", "q_epsilon_greedy", "q_boltzmann"]
@@ -116,7 +117,7 @@ def test_checkpoint_errors(tmp_path):
     with pytest.raises(ValueError, match="expected"):
         other.load_checkpoint(str(path))
     path.write_bytes(path.read_bytes()[:100])
-    with pytest.raises(ValueError, match="could not be read"):
+    with pytest.raises(CheckpointError, match="is not a TabularLearner checkpoint or is truncated"):
         learner.load_checkpoint(str(path))
 
 

@@ -232,7 +232,7 @@ def test_checkpoint_errors_keep_previous(tmp_path):
     with open(path, "r+b") as fh:  # truncate the newest
         fh.truncate(size // 2)
     before = {k: v.clone() for k, v in tables.core_tables().items()}
-    with pytest.raises(CheckpointError, match="could not be read.*previous checkpoint"):
+    with pytest.raises(CheckpointError, match=r"is not a .* checkpoint or is truncated.*previous checkpoint"):
         load_checkpoint(path, mods)
     with open(path, "wb") as fh:
         fh.write(b"not a checkpoint at all")
@@ -256,6 +256,62 @@ def test_checkpoint_errors_keep_previous(tmp_path):
         save_checkpoint(path + ".prev", {"tables": tables, "boom": Boom()})
     assert open(path + ".prev", "rb").read() == good
     assert not [f for f in os.listdir(tmp_path) if f.endswith(".tmp")]
+
+
+def test_save_interrupted_after_the_temporary_is_written(tmp_path, monkeypatch):
+    """The failure comes after the new checkpoint is fully written to its temporary file (at the
+    rename): the previous checkpoint is untouched, the temporary is removed, and with
+    keep_previous PATH exists at every rename."""
+    import qirl_torch.checkpoint_io as io
+    mdp = load_markov58()
+    env, tables, policy, update = _setup(ALGOS["qirl"], mdp, _hp())
+    path = str(tmp_path / "ckpt.pt")
+    mods = {"tables": tables, "policy": policy}
+    save_checkpoint(path, mods)
+    good = open(path, "rb").read()
+    _run(env, policy, update, 1)
+    real_replace, seen = os.replace, []
+
+    def replace(src, dst):
+        seen.append((os.path.basename(src), os.path.getsize(src), os.path.exists(path)))
+        if dst == path:
+            raise OSError(28, "No space left on device")
+        real_replace(src, dst)
+
+    monkeypatch.setattr(io.os, "replace", replace)
+    with pytest.raises(OSError, match="No space"):
+        save_checkpoint(path, mods)
+    assert seen and seen[-1][1] > 0  # the temporary had been written in full when the rename failed
+    assert open(path, "rb").read() == good
+    assert sorted(os.listdir(tmp_path)) == ["ckpt.pt", "ckpt.pt.prev"]
+    assert all(exists for _, _, exists in seen)  # keep_previous never removed PATH
+    monkeypatch.setattr(io.os, "replace", real_replace)
+    save_checkpoint(path, mods)
+    load_checkpoint(path, mods)
+
+
+def test_load_is_all_or_nothing_and_malformed_files_are_checkpoint_errors(tmp_path):
+    mdp = load_markov58()
+    env, tables, policy, update = _setup(ALGOS["qirl"], mdp, _hp())
+    path = str(tmp_path / "ckpt.pt")
+    save_checkpoint(path, {"tables": tables, "policy": policy}, generators={"env": env._rng})
+    _run(env, policy, update, 1)
+    before = {k: v.clone() for k, v in tables.core_tables().items()}
+    counter, rng_state = policy.counter.clone(), env._rng.get_state()
+    state = torch.load(path, weights_only=True)
+    state["generators"]["env"] = torch.zeros(3, dtype=torch.uint8)  # corrupted generator state
+    torch.save(state, path)
+    with pytest.raises(CheckpointError, match="generator 'env'"):
+        load_checkpoint(path, {"tables": tables, "policy": policy}, generators={"env": env._rng})
+    assert all(torch.equal(v, before[k]) for k, v in tables.core_tables().items())
+    assert torch.equal(policy.counter, counter) and torch.equal(env._rng.get_state(), rng_state)
+    del state["modules"]
+    torch.save(state, path)
+    with pytest.raises(CheckpointError, match="no 'modules' entry"):
+        load_checkpoint(path, {"tables": tables})
+    torch.save([1, 2, 3], path)
+    with pytest.raises(CheckpointError, match="not a dict"):
+        load_checkpoint(path, {"tables": tables})
 
 
 def test_csv_logger(tmp_path):

@@ -10,33 +10,32 @@ A checkpoint is a dict of tensors and plain containers, so it loads with
 
 The policy's counter-based streams (:mod:`qirl_torch.rng`) *are* its RNG state (seed and counter
 buffers), so restoring the modules restores the action draws; generators cover what draws from
-a ``torch.Generator`` (the env). Writing goes to a temporary file in the same folder, flushed
-and fsynced, then ``os.replace``-d over the target: an interrupted save leaves the previous
-checkpoint untouched. With ``keep_previous`` the replaced checkpoint is kept as ``PATH.prev``.
-Loading checks every shape and dtype before it changes anything: a checkpoint of a different
-table shape raises ``ValueError`` and leaves the modules as they were; an unreadable file
-(truncated, corrupted, not a checkpoint) raises :class:`CheckpointError`.
+a ``torch.Generator`` (the env). Writing is the library's one checkpoint writer
+(:func:`qirl_torch.checkpoint_io.write_checkpoint`: temporary file, fsync, ``os.replace``, fsync
+of the folder): an interrupted save leaves the previous checkpoint untouched. With
+``keep_previous`` the replaced checkpoint is kept as ``PATH.prev`` (hard-linked first, so PATH
+never goes missing). Loading is all or nothing: shapes, dtypes, the modules' own value checks
+and the generator states are tried before anything changes (a refusal puts back the
+modules already loaded); a checkpoint of a
+different table shape raises ``ValueError``; an unreadable or malformed file (truncated,
+corrupted, not a checkpoint, a missing ``"modules"``) raises :class:`CheckpointError`.
 """
 
 from __future__ import annotations
 
-import os
-import tempfile
-
 import torch
 from torch import nn
+
+from ..checkpoint_io import CheckpointError, read_checkpoint as _read_file, require, write_checkpoint
 
 FORMAT = "qirl_torch.torchrl"
 VERSION = 1
 
 
-class CheckpointError(ValueError):
-    """A checkpoint file could not be read (truncated, corrupted, or not a qirl_torch.torchrl checkpoint)."""
-
-
 def save_checkpoint(path: str, modules: dict[str, nn.Module], generators: dict[str, torch.Generator] | None = None,
                     extra: dict[str, torch.Tensor] | None = None, keep_previous: bool = True) -> None:
-    """Write the modules' ``state_dict``s, generator states and extra tensors to ``path`` atomically."""
+    """Write the modules' ``state_dict``s, generator states and extra tensors to ``path`` atomically
+    (:func:`qirl_torch.checkpoint_io.write_checkpoint`)."""
     for name, module in modules.items():
         if not isinstance(module, nn.Module):
             raise TypeError(f"modules[{name!r}] must be an nn.Module, got {type(module).__name__}")
@@ -47,35 +46,26 @@ def save_checkpoint(path: str, modules: dict[str, nn.Module], generators: dict[s
         "generators": {name: g.get_state() for name, g in (generators or {}).items()},
         "extra": {name: torch.as_tensor(v).detach().clone() for name, v in (extra or {}).items()},
     }
-    directory = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(dir=directory, prefix=".ckpt-", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            torch.save(state, fh)
-            fh.flush()
-            os.fsync(fh.fileno())
-        if keep_previous and os.path.exists(path):
-            os.replace(path, path + ".prev")
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    write_checkpoint(state, path, keep_previous=keep_previous)
 
 
 def read_checkpoint(path: str, map_location=None) -> dict:
     """Load and validate the container of a checkpoint (``weights_only=True``); raise :class:`CheckpointError`."""
-    if not os.path.exists(path):
-        raise FileNotFoundError(f"no checkpoint at {path!r}")
-    try:
-        state = torch.load(path, weights_only=True, map_location=map_location)
-    except Exception as exc:
-        hint = f"; the previous checkpoint is at {path + '.prev'!r}" if os.path.exists(path + ".prev") else ""
-        raise CheckpointError(f"checkpoint {path!r} could not be read ({type(exc).__name__}: {exc}){hint}") from exc
-    if not isinstance(state, dict) or state.get("format") != FORMAT:
-        raise CheckpointError(f"{path!r} is not a {FORMAT} checkpoint")
+    state = _read_file(path, map_location, kind=FORMAT)
+    if state.get("format") != FORMAT:
+        raise CheckpointError(f"{path!r} is not a {FORMAT} checkpoint (format {state.get('format')!r})")
     if state.get("version") != VERSION:
         raise CheckpointError(f"checkpoint {path!r} has version {state.get('version')!r}, expected {VERSION}")
+    where = f"checkpoint {path!r}"
+    for group in ("modules", "generators", "extra"):
+        require(state, group, dict, where)
+    for name, sd in state["modules"].items():
+        if not isinstance(sd, dict) or not all(isinstance(v, torch.Tensor) for v in sd.values()):
+            raise CheckpointError(f"{where}: modules[{name!r}] must be a dict of tensors")
+    for group in ("generators", "extra"):
+        for name, t in state[group].items():
+            if not isinstance(t, torch.Tensor):
+                raise CheckpointError(f"{where}: {group}[{name!r}] must be a tensor, got {type(t).__name__}")
     return state
 
 
@@ -83,9 +73,10 @@ def load_checkpoint(path: str, modules: dict[str, nn.Module], generators: dict[s
                     map_location=None) -> dict:
     """Restore what :func:`save_checkpoint` wrote into ``modules`` and ``generators``; return the extras.
 
-    Every module and generator named must be in the file, with the same keys, shapes and dtypes;
-    nothing is changed unless all of them match.
-    """
+    Every module and generator named must be in the file, with the same keys, shapes and dtypes.
+    All or nothing: the generator states are tried on scratch generators first, then the modules
+    are loaded (each runs its own value checks); if one refuses, the modules loaded before it are
+    put back from copies taken first, and the generators are untouched."""
     state = read_checkpoint(path, map_location)
     saved = state["modules"]
     for name, module in modules.items():
@@ -99,11 +90,24 @@ def load_checkpoint(path: str, modules: dict[str, nn.Module], generators: dict[s
             if tuple(got.shape) != tuple(value.shape) or got.dtype != value.dtype:
                 raise ValueError(f"checkpoint {name}.{key} is {got.dtype} {tuple(got.shape)}, this module's is "
                                  f"{value.dtype} {tuple(value.shape)} (a different table shape?)")
-    for name in (generators or {}):
+    for name, g in (generators or {}).items():
         if name not in state["generators"]:
             raise ValueError(f"checkpoint {path!r} has no generator {name!r} (has {sorted(state['generators'])})")
-    for name, module in modules.items():
-        module.load_state_dict(saved[name])
+        scratch = torch.Generator(device=g.device)
+        try:
+            scratch.set_state(state["generators"][name])
+        except (RuntimeError, TypeError, ValueError) as exc:
+            raise CheckpointError(f"checkpoint {path!r}: generator {name!r} has an invalid state ({exc})") from exc
+    backups = {name: {k: v.detach().clone() for k, v in m.state_dict().items()} for name, m in modules.items()}
+    loaded = []
+    try:  # the modules' own value checks run in load_state_dict; a failure puts back what was loaded
+        for name, module in modules.items():
+            loaded.append(name)
+            module.load_state_dict(saved[name])
+    except BaseException:
+        for name in loaded:
+            modules[name].load_state_dict(backups[name])
+        raise
     for name, g in (generators or {}).items():
         g.set_state(state["generators"][name])
     return state["extra"]
