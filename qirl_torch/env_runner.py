@@ -37,7 +37,9 @@ from dataclasses import dataclass
 import torch
 
 from . import rng
+from .checkpoint_io import CheckpointError, read_checkpoint, require, write_checkpoint
 from .hyperparameters import Hyperparameters
+from .validation import MAX_COUNT, check_learner_state, check_tables, specs
 
 CHECKPOINT_VERSION = 1
 STREAMS = (rng.STREAM_ACTION, rng.STREAM_TRANSITION, rng.STREAM_EXPLORE, rng.STREAM_EXPLORE_ACTION)
@@ -139,6 +141,7 @@ class EnvRunner:
             "terminated": torch.zeros(B, E, dtype=torch.bool, device=device),
             "counter": torch.zeros((), dtype=torch.int64),
         }
+        self._table_specs, self._state_specs = specs(self.tables), specs(self.state)
         self._td = None
 
     # ------------------------------------------------------------------ pieces
@@ -239,26 +242,48 @@ class EnvRunner:
                 "tables": dict(self.tables), "state": dict(self.state), "hparams": self.hp.state_dict()}
 
     def load_state_dict(self, sd: dict) -> None:
+        """Restore a :meth:`state_dict` of a runner with the same set-up. All or nothing: layouts
+        and values (tables finite and normalised, indices and counters in range) are checked on
+        copies (:mod:`qirl_torch.validation`) before anything is assigned."""
+        what = "checkpoint"
+        if not isinstance(sd, dict):
+            raise CheckpointError(f"an EnvRunner checkpoint must be a dict, got {type(sd).__name__}")
         if sd.get("version") != CHECKPOINT_VERSION:
-            raise ValueError(f"checkpoint version {sd.get('version')!r} is not {CHECKPOINT_VERSION}")
-        if sd["algorithm"] != self.algorithm.name or sd["num_episodes"] != self.num_episodes:
-            raise ValueError(f"checkpoint is for {sd['algorithm']!r} with {sd['num_episodes']} episodes, this runner "
-                             f"runs {self.algorithm.name!r} with {self.num_episodes}")
-        for group, target in (("tables", self.tables), ("state", self.state)):
-            for key, value in target.items():
-                got = sd[group].get(key)
-                if got is None or got.shape != value.shape or got.dtype != value.dtype:
-                    raise ValueError(f"checkpoint {group}[{key!r}] is {None if got is None else (got.dtype, tuple(got.shape))}, "
-                                     f"expected {(value.dtype, tuple(value.shape))}")
+            raise CheckpointError(f"checkpoint version {sd.get('version')!r} is not {CHECKPOINT_VERSION} "
+                                  "(not an EnvRunner checkpoint?)")
+        if require(sd, "algorithm", str, what) != self.algorithm.name or require(sd, "num_episodes", int, what) != self.num_episodes:
+            raise CheckpointError(f"checkpoint is for {sd['algorithm']!r} with {sd['num_episodes']} episodes, this runner "
+                                  f"runs {self.algorithm.name!r} with {self.num_episodes}")
+        copies = {}
+        for group in ("tables", "state"):
+            entries = require(sd, group, dict, what)
+            copies[group] = {key: t.to(self.device).clone(memory_format=torch.contiguous_format)
+                             if isinstance(t, torch.Tensor) else t for key, t in entries.items()}
+        check_tables(copies["tables"], self._table_specs, self.action_mask, f"{what}.tables")
+        terminal = torch.zeros(self.num_states, dtype=torch.bool, device=self.device)  # the env decides
+        check_learner_state(copies["state"], self._state_specs, num_states=self.num_states,
+                            num_episodes=self.num_episodes, max_episode_steps=MAX_COUNT, terminal=terminal,
+                            where=f"{what}.state")
+        hparams = require(sd, "hparams", dict, what)
         for key, value in self.hp.state_dict().items():
-            if not torch.equal(sd["hparams"][key].to(value.device), value):
-                raise ValueError(f"checkpoint hyperparameter {key!r} differs from this runner's")
+            got = hparams.get(key)
+            if not isinstance(got, torch.Tensor) or got.shape != value.shape or not torch.equal(got.to(value.device), value):
+                raise CheckpointError(f"checkpoint hyperparameter {key!r} differs from this runner's")
         for group, target in (("tables", self.tables), ("state", self.state)):
-            for key, value in target.items():
-                value.copy_(sd[group][key])
+            for key, value in copies[group].items():
+                target[key].copy_(value)
         self.state["episode_steps"].zero_()
         self.state["episode_return"].zero_()
         self._td = None
+
+    def save_checkpoint(self, path: str) -> None:
+        """Write :meth:`state_dict` to ``path`` atomically and durably
+        (:func:`qirl_torch.checkpoint_io.write_checkpoint`)."""
+        write_checkpoint(self.state_dict(), path)
+
+    def load_checkpoint(self, path: str) -> None:
+        """Resume from :meth:`save_checkpoint`'s file (``weights_only=True``; see :meth:`load_state_dict`)."""
+        self.load_state_dict(read_checkpoint(path, map_location=self.device, kind="EnvRunner"))
 
 
 def train_on_env(env, algorithm, hparams: Hyperparameters, num_episodes: int, **kwargs) -> RunnerResult:

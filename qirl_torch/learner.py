@@ -241,7 +241,11 @@ class TabularLearner:
         check_count(checkpoint_every, "checkpoint_every")
         self.validate()
         if self.backend == "native":
-            result = self._run_native(max_steps, checkpoint_path, checkpoint_every)
+            try:
+                result = self._run_native(max_steps, checkpoint_path, checkpoint_every)
+            except ValueError:  # the kernel stopped a learner: overflowed tables are the cause it can meet
+                check_finite_result(self.tables, "learner.tables")
+                raise
         else:
             result = self._run_batched(max_steps, checkpoint_path, checkpoint_every)
         check_finite_result(self.tables, "learner.tables")
