@@ -22,24 +22,31 @@ outcomes. Anything else runs on the other backends.
 
 The C file is compiled once per source version and CPU with the system C compiler (``cc``, as
 Inductor needs one; flags in :func:`_flags`) into ``$QIRL_NATIVE_CACHE`` (default
-``~/.cache/qirl_torch``); about a second.
+``~/.cache/qirl_torch``); about a second. The cache must be private: a folder or library file
+that another user owns or may write to is refused, never loaded (docs/native-cache.md). The
+kernel checks every index it reads and reports faults per learner (``ValueError``).
 """
 
 from __future__ import annotations
 
 import ctypes
+import errno
 import hashlib
 import math
 import os
 import platform
+import secrets
 import shutil
+import stat
 import subprocess
-import tempfile
 import threading
+import time
+import warnings
 from concurrent.futures import ThreadPoolExecutor
 
 import torch
 
+from ._checks import check_index, check_iterations, check_phases, check_same_device
 from .baselines import QLearning, TDControl
 from . import rng
 from .fast import is_matched
@@ -55,11 +62,14 @@ MAX_WRAPPERS = 4
 CHUNK = 32
 
 _ALG = {"qirl": 0, "matched": 1, "td": 2, "q": 3}
+#: Kernel errors (native_kernel.c's NATIVE_ERRORS) found during a step, where the learner's state is named.
+_STEP_ERRORS = ("ERR_NO_ACTION", "ERR_ACTION", "ERR_ACTION_MASKED", "ERR_NO_OUTCOME", "ERR_NEXT_STATE", "ERR_ZERO_ROW")
 _i64, _f64, _ptr = ctypes.c_int64, ctypes.c_double, ctypes.c_void_p
 
 
 class _Job(ctypes.Structure):
-    """Mirror of ``Job`` in native_kernel.c (same order, same types)."""
+    """Mirror of ``Job`` in native_kernel.c (same order, same types); checked field by field against
+    the C struct when the library loads (:func:`_check_layout`)."""
 
     _fields_ = ([(n, _i64) for n in ("S", "A", "K", "E", "max_episode_steps")]
                 + [(n, _ptr) for n in ("next_state", "probs", "reward", "action_mask", "terminal", "goal")]
@@ -72,12 +82,31 @@ class _Job(ctypes.Structure):
                                        "amp", "values", "q", "obs", "episode", "episode_steps", "converged_episode",
                                        "episode_return", "episode_max_dv", "finished", "rec_steps", "rec_returns",
                                        "rec_success")]
-                + [("counter0", _i64), ("max_steps", _i64), ("steps_taken", _ptr)])
+                + [("counter0", _i64), ("max_steps", _i64), ("steps_taken", _ptr), ("status", _ptr),
+                   ("status_value", _ptr)])
 
 
 _lib = None
 _lib_error: str | None = None
 _lock = threading.Lock()
+#: Files of builds in progress in the cache folder; a killed build's file is removed after STALE_BUILD_SECONDS.
+BUILD_PREFIX = ".qirl_native_build-"
+STALE_BUILD_SECONDS = 600
+#: Linux: the library is loaded from the checked, open file (/proc/self/fd/N), not by its path again.
+_PROC_FD = os.path.isdir("/proc/self/fd")
+_loaded_fds: list[int] = []  # kept open: the loader knows each library by its name /proc/self/fd/N
+
+
+class _Unavailable(Exception):
+    """The native backend cannot be used here; ``warn``: say so with a RuntimeWarning (not for a missing compiler)."""
+
+    def __init__(self, reason: str, warn: bool = True):
+        super().__init__(reason)
+        self.warn = warn
+
+
+class _BadLibrary(Exception):
+    """A library file that does not load or is not this kernel (it is removed and rebuilt once)."""
 
 
 def _compiler() -> str | None:
@@ -105,60 +134,248 @@ def _flags() -> list[str]:
     return flags
 
 
+def cache_file() -> tuple[str, str]:
+    """(cache folder, library file name) for this source, flags and CPU: ``$QIRL_NATIVE_CACHE``
+    (default ``~/.cache/qirl_torch``) and ``qirl_native_<digest>.so`` (docs/native-cache.md)."""
+    with open(SOURCE, "rb") as fh:
+        digest = hashlib.sha256(fh.read() + " ".join(_flags()).encode() + _cpu_fingerprint()).hexdigest()[:16]
+    cache = os.environ.get("QIRL_NATIVE_CACHE") or os.path.join(os.path.expanduser("~"), ".cache", "qirl_torch")
+    return os.path.abspath(cache), f"qirl_native_{digest}.so"
+
+
+def _private_issue(st: os.stat_result) -> str | None:
+    """Why a folder or file of the cache is not trusted: someone else owns it or may write to it."""
+    if st.st_uid != os.geteuid():
+        return f"is owned by uid {st.st_uid}, not by this user (uid {os.geteuid()})"
+    if st.st_mode & 0o022:
+        return f"is writable by its group or by everyone (mode {stat.S_IMODE(st.st_mode):04o})"
+    return None
+
+
+def _open_cache_dir(cache: str) -> int:
+    """Create ``cache`` and missing parents with mode 0700, open it and check the open folder:
+    owned by this user, not group/world-writable. Returns the folder's descriptor."""
+    missing, path = [], cache
+    while not os.path.lexists(path):
+        missing.append(path)
+        path = os.path.dirname(path)
+    for path in reversed(missing):
+        try:
+            os.mkdir(path, 0o700)
+            os.chmod(path, 0o700)  # mkdir applies the umask
+        except FileExistsError:  # made by a concurrent process: the folder itself is checked below
+            pass
+    fd = os.open(cache, os.O_RDONLY | os.O_DIRECTORY | os.O_CLOEXEC)
+    issue = _private_issue(os.fstat(fd))
+    if issue is not None:
+        os.close(fd)
+        raise _Unavailable(f"the kernel cache folder {cache!r} {issue}, so it is not trusted; make it private "
+                           f"(chmod 700, owned by you) or set QIRL_NATIVE_CACHE to a private folder")
+    return fd
+
+
+def _open_cached(dirfd: int, cache: str, name: str) -> int | None:
+    """The descriptor of the library file ``name`` in the open cache folder, checked (a regular
+    file, not a symlink, owned by this user, not group/world-writable); None when there is none."""
+    path = os.path.join(cache, name)
+    try:
+        fd = os.open(name, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_CLOEXEC, dir_fd=dirfd)
+    except FileNotFoundError:
+        return None
+    except OSError as exc:
+        if exc.errno == errno.ELOOP:
+            raise _Unavailable(f"the cached kernel {path!r} is a symbolic link, so it is not loaded; remove it") from None
+        raise _Unavailable(f"the cached kernel {path!r} cannot be opened: {exc}") from None
+    st = os.fstat(fd)
+    issue = "is not a regular file" if not stat.S_ISREG(st.st_mode) else _private_issue(st)
+    if issue is not None:
+        os.close(fd)
+        raise _Unavailable(f"the cached kernel {path!r} {issue}, so it is not loaded; remove it")
+    return fd
+
+
+def _remove_stale_builds(dirfd: int) -> None:
+    """Remove this user's build files older than STALE_BUILD_SECONDS (left by a killed build)."""
+    now = time.time()
+    with os.scandir(dirfd) as entries:
+        names = [e.name for e in entries if e.name.startswith(BUILD_PREFIX)]
+    for name in names:
+        try:
+            st = os.stat(name, dir_fd=dirfd, follow_symlinks=False)
+            if st.st_uid == os.geteuid() and not stat.S_ISDIR(st.st_mode) and now - st.st_mtime > STALE_BUILD_SECONDS:
+                os.unlink(name, dir_fd=dirfd)
+        except OSError:
+            pass
+
+
+def _build(dirfd: int, cache: str, name: str) -> None:
+    """Compile the kernel into a new file ``BUILD_PREFIX...`` of the cache folder (umask 077),
+    check it, make it 0700, fsync it and rename it to ``name`` (atomic; concurrent builders each
+    write their own file); the build file is removed on any failure."""
+    cc = _compiler()
+    if cc is None:
+        raise _Unavailable("no C compiler (cc, gcc or clang) found for the native backend", warn=False)
+    tmp = f"{BUILD_PREFIX}{os.getpid()}-{secrets.token_hex(6)}.so"
+    cmd = [cc, *_flags(), SOURCE, "-o", os.path.join(cache, tmp), "-lm"]
+    try:
+        os.close(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW | os.O_CLOEXEC, 0o600, dir_fd=dirfd))
+    except OSError as exc:  # e.g. a read-only cache folder
+        raise _Unavailable(f"building the native backend in {cache!r} failed: {exc}; set QIRL_NATIVE_CACHE") from None
+    try:
+        try:
+            done = subprocess.run(cmd, capture_output=True, text=True, umask=0o077)
+        except OSError as exc:
+            raise _Unavailable(f"building the native backend failed ({' '.join(cmd)}): {exc}") from None
+        if done.returncode != 0:
+            raise _Unavailable(f"building the native backend failed ({' '.join(cmd)}):\n{done.stderr}")
+        fd = _open_cached(dirfd, cache, tmp)
+        if fd is None:
+            raise _Unavailable(f"building the native backend failed: {cmd[-2]!r} vanished")
+        try:
+            os.fchmod(fd, 0o700)
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+        os.replace(tmp, name, src_dir_fd=dirfd, dst_dir_fd=dirfd)
+        tmp = None
+        try:
+            os.fsync(dirfd)
+        except OSError:
+            pass
+    except OSError as exc:
+        raise _Unavailable(f"building the native backend in {cache!r} failed: {exc}; set QIRL_NATIVE_CACHE") from None
+    finally:
+        if tmp is not None:
+            try:
+                os.unlink(tmp, dir_fd=dirfd)
+            except OSError:
+                pass
+
+
+def _check_layout(lib) -> None:
+    """Every field of C's ``Job`` (name, order, offset, size) and its total size against ``_Job``."""
+    names = lib.qirl_native_job_field_names().decode().split(",")
+    n = len(names)
+    offsets, sizes = (_i64 * n)(), (_i64 * n)()
+    counts = lib.qirl_native_job_offsets(offsets, n), lib.qirl_native_job_field_sizes(sizes, n)
+    c_fields = list(zip(names, offsets, sizes))
+    py_fields = [(f, getattr(_Job, f).offset, getattr(_Job, f).size) for f, _ in _Job._fields_]
+    problem = None
+    if counts != (n, n):
+        problem = f"C reports {counts} field offsets/sizes for {n} names"
+    for i in range(max(len(c_fields), len(py_fields))):
+        c = c_fields[i] if i < len(c_fields) else None
+        py = py_fields[i] if i < len(py_fields) else None
+        if problem is None and c != py:
+            show = lambda f: "nothing" if f is None else f"{f[0]!r} at offset {f[1]} ({f[2]} bytes)"  # noqa: E731
+            problem = f"field {i} is {show(c)} in C but {show(py)} in _Job"
+    if problem is None and lib.qirl_native_job_size() != ctypes.sizeof(_Job):
+        problem = f"sizeof(Job) is {lib.qirl_native_job_size()} in C but {ctypes.sizeof(_Job)} in _Job"
+    if problem is not None:
+        raise _BadLibrary(f"native_kernel.c's Job does not match qirl_torch.native._Job: {problem}")
+
+
+def _load(fd: int, path: str):
+    """dlopen the checked, open library file (Linux: through /proc/self/fd, so the file loaded is
+    the file checked), declare its entry points and check its Job layout; closes ``fd`` unless the
+    loader now knows a library by its /proc name."""
+    try:
+        lib = ctypes.CDLL(f"/proc/self/fd/{fd}" if _PROC_FD else path)
+    except OSError as exc:
+        os.close(fd)
+        raise _BadLibrary(f"it does not load ({exc})") from None
+    if _PROC_FD:
+        _loaded_fds.append(fd)
+    else:
+        os.close(fd)
+    try:
+        lib.qirl_native_run.argtypes = [ctypes.POINTER(_Job), _i64, _i64]
+        lib.qirl_native_run.restype = _i64
+        lib.qirl_native_amplify.argtypes = [_ptr, _ptr, _ptr, _ptr, _i64, _i64, _ptr, _ptr, _i64, _i64, _ptr]
+        lib.qirl_native_amplify.restype = _i64
+        for f in (lib.qirl_native_error_message, lib.qirl_native_error_name):
+            f.argtypes, f.restype = [_i64], ctypes.c_char_p
+        lib.qirl_native_job_size.restype = _i64
+        lib.qirl_native_job_field_names.restype = ctypes.c_char_p
+        for f in (lib.qirl_native_job_offsets, lib.qirl_native_job_field_sizes):
+            f.argtypes, f.restype = [_ptr, _i64], _i64
+    except AttributeError as exc:
+        raise _BadLibrary(f"it is not this kernel ({exc})") from None
+    _check_layout(lib)
+    return lib
+
+
+def _find_or_build():
+    """Load the cached kernel, building it when there is none; a cached file that does not load or
+    is not this kernel is removed and rebuilt once. Raises _Unavailable with the reason."""
+    if os.name != "posix":
+        raise _Unavailable("the native backend needs a POSIX system", warn=False)
+    cache, name = cache_file()
+    path = os.path.join(cache, name)
+    try:
+        dirfd = _open_cache_dir(cache)
+    except OSError as exc:  # e.g. an unwritable parent: set QIRL_NATIVE_CACHE
+        raise _Unavailable(f"the kernel cache folder {cache!r} cannot be created or opened: {exc}; "
+                           "set QIRL_NATIVE_CACHE") from None
+    try:
+        _remove_stale_builds(dirfd)
+        problems = []
+        for _attempt in range(2):
+            built = False
+            fd = _open_cached(dirfd, cache, name)
+            if fd is None:
+                _build(dirfd, cache, name)
+                built = True
+                fd = _open_cached(dirfd, cache, name)
+                if fd is None:
+                    raise _Unavailable(f"the freshly built kernel {path!r} vanished")
+            try:
+                return _load(fd, path)
+            except _BadLibrary as exc:
+                problems.append(("the freshly built" if built else "the cached") + f" file: {exc}")
+                try:
+                    os.unlink(name, dir_fd=dirfd)
+                except FileNotFoundError:
+                    pass
+                if built:
+                    break
+        raise _Unavailable(f"the native kernel {path!r} is unusable ({'; then '.join(problems)})")
+    finally:
+        os.close(dirfd)
+
+
 def library():
-    """The compiled kernel (``ctypes.CDLL``), building it on first use; raises ``RuntimeError``
-    with the compiler's message when it cannot be built."""
+    """The compiled kernel (``ctypes.CDLL``), built on first use into the private cache
+    (docs/native-cache.md). Raises ``RuntimeError`` with the reason when it cannot be built or
+    loaded; a refused cache or an unusable library also gives a RuntimeWarning (once)."""
     global _lib, _lib_error
     with _lock:
         if _lib is not None:
             return _lib
         if _lib_error is not None:
             raise RuntimeError(_lib_error)
-        flags = _flags()
-        with open(SOURCE, "rb") as fh:
-            digest = hashlib.sha256(fh.read() + " ".join(flags).encode() + _cpu_fingerprint()).hexdigest()[:16]
-        cache = os.environ.get("QIRL_NATIVE_CACHE", os.path.join(os.path.expanduser("~"), ".cache", "qirl_torch"))
-        path = os.path.join(cache, f"qirl_native_{digest}.so")
-        if not os.path.exists(path):
-            cc = _compiler()
-            if cc is None:
-                _lib_error = "no C compiler (cc, gcc or clang) found for the native backend"
-                raise RuntimeError(_lib_error)
-            cmd = [cc, *flags, SOURCE, "-o", "<tmp>", "-lm"]
-            try:
-                os.makedirs(cache, exist_ok=True)
-                fd, tmp = tempfile.mkstemp(suffix=".so", dir=cache)
-                os.close(fd)
-                cmd[-2] = tmp
-                done = subprocess.run(cmd, capture_output=True, text=True)
-                if done.returncode != 0:
-                    os.unlink(tmp)
-                    _lib_error = f"building the native backend failed ({' '.join(cmd)}):\n{done.stderr}"
-                    raise RuntimeError(_lib_error)
-                os.replace(tmp, path)  # atomic: concurrent builders each write their own file
-            except OSError as exc:  # e.g. a read-only cache folder: set QIRL_NATIVE_CACHE
-                _lib_error = f"building the native backend in {cache!r} failed: {exc}"
-                raise RuntimeError(_lib_error) from exc
-        lib = ctypes.CDLL(path)
-        lib.qirl_native_run.argtypes = [ctypes.POINTER(_Job), _i64, _i64]
-        lib.qirl_native_run.restype = None
-        lib.qirl_native_job_size.restype = _i64
-        lib.qirl_native_amplify.argtypes = [_ptr, _ptr, _ptr, _ptr, _i64, _i64, _ptr, _ptr, _i64, _i64]
-        lib.qirl_native_amplify.restype = None
-        if lib.qirl_native_job_size() != ctypes.sizeof(_Job):
-            _lib_error = "native_kernel.c's Job does not match qirl_torch.native._Job"
-            raise RuntimeError(_lib_error)
-        _lib = lib
-        return lib
+        try:
+            _lib = _find_or_build()
+        except _Unavailable as exc:
+            _lib_error = str(exc)
+            if exc.warn:
+                warnings.warn(f"the native backend is unavailable: {_lib_error}", RuntimeWarning, stacklevel=2)
+            raise RuntimeError(_lib_error) from None
+        return _lib
 
 
 def available() -> bool:
-    """Whether the kernel can be built and loaded here."""
+    """Whether the kernel can be built and loaded here (:func:`unavailable_reason` says why not)."""
     try:
         library()
         return True
     except RuntimeError:
         return False
+
+
+def unavailable_reason() -> str | None:
+    """None when the kernel loads, else why not (no compiler, a refused cache, a failed build)."""
+    return None if available() else _lib_error
 
 
 def _schedule_code(schedule) -> tuple[int, list] | None:
@@ -201,6 +418,11 @@ def supports_learner(learner) -> bool:
     if isinstance(alg, QLearning) and alg.action_mask.shape != mdp.action_mask.shape:
         return False
     return all(t.dtype in (torch.float32, torch.complex64) for t in learner.tables.values())
+
+
+def _error(lib, code: int) -> tuple[str, str]:
+    """(name, text) of a kernel error code."""
+    return lib.qirl_native_error_name(code).decode() or f"error {code}", lib.qirl_native_error_message(code).decode()
 
 
 def _c(t: torch.Tensor, dtype) -> torch.Tensor:
@@ -286,16 +508,27 @@ class NativeRunner:
             setattr(job, name, self._ptr(t))
 
     def run(self, max_steps: int | None = None) -> int:
+        """Raises ``ValueError`` naming the learner, the kind of fault and the value when the kernel
+        refuses a learner (an index out of range, no action or outcome of positive probability, an
+        amplitude row of zero norm: native_kernel.c's NATIVE_ERRORS); that learner stopped before
+        the failing step, with its state as it was, while the others ran."""
         lr = self.learner
         B = lr.hp.batch_size
         self._bind_state()
-        taken = torch.zeros(B, dtype=torch.int64)
+        taken, status, value = (torch.zeros(B, dtype=torch.int64) for _ in range(3))
         job = self.job
         job.counter0 = int(lr.state["counter"])
         job.max_steps = -1 if max_steps is None else int(max_steps)
-        job.steps_taken = taken.data_ptr()
+        job.steps_taken, job.status, job.status_value = taken.data_ptr(), status.data_ptr(), value.data_ptr()
         ref = ctypes.byref(job)
-        _parallel(lambda lo, hi: self.lib.qirl_native_run(ref, lo, hi), B, CHUNK)
+        if sum(_parallel(lambda lo, hi: self.lib.qirl_native_run(ref, lo, hi), B, CHUNK)):
+            failed = status.nonzero().flatten()
+            b = int(failed[0])
+            code, bad = int(status[b]), int(value[b])
+            name, text = _error(self.lib, code)
+            more = f"; {len(failed) - 1} more learners failed" if len(failed) > 1 else ""
+            where = f" in state {int(lr.state['obs'][b])}" if name in _STEP_ERRORS else ""
+            raise ValueError(f"the native kernel stopped learner {b}: {text} ({name}: value {bad}{where}){more}")
         return int(taken.max()) if B else 0
 
 
@@ -313,29 +546,53 @@ def _executor(threads: int) -> ThreadPoolExecutor:
         return _pool
 
 
-def _parallel(fn, n: int, chunk: int) -> None:
-    """fn(lo, hi) over [0, n) in chunks, on one thread per torch thread (ctypes releases the GIL)."""
+def _after_fork_in_child() -> None:
+    """A forked child has none of the pool's threads, and the lock may have been held by another
+    thread at the fork: start both afresh (the loaded library stays valid)."""
+    global _pool, _lock
+    _pool = None
+    _lock = threading.Lock()
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_after_fork_in_child)
+
+
+def _parallel(fn, n: int, chunk: int) -> list:
+    """fn(lo, hi) over [0, n) in chunks, on one thread per torch thread (ctypes releases the GIL);
+    returns the results."""
     chunks = [(lo, min(lo + chunk, n)) for lo in range(0, n, chunk)]
     threads = max(1, min(torch.get_num_threads(), len(chunks)))
     if threads == 1:
-        fn(0, n)
-        return
-    list(_executor(torch.get_num_threads()).map(lambda c: fn(*c), chunks))
+        return [fn(0, n)]
+    return list(_executor(torch.get_num_threads()).map(lambda c: fn(*c), chunks))
 
 
 def amplify(amplitudes: torch.Tensor, action: torch.Tensor, iterations, phi1=math.pi, phi2=math.pi) -> torch.Tensor:
-    """:func:`qirl_torch.amplify` in C for complex64 rows on the CPU, without its input checks.
+    """:func:`qirl_torch.amplify` in C for complex64 rows on the CPU.
 
-    ``amplitudes`` complex64 ``[..., A]`` (A <= 64), ``action`` int ``[...]``, ``iterations`` int or
-    integer tensor broadcastable to ``[...]``, phases floats or tensors broadcastable to ``[...]``.
-    Returns new rows ``[..., A]``. At phi1 = phi2 = pi (Python floats) the Grover factors come from
-    the recurrence of eq. (11) for L <= 16 and the closed form of eq. (12) above (native_kernel.c),
-    otherwise from the general 2x2 algebra; agrees with ``amplify`` to float32 rounding."""
-    if amplitudes.dtype != torch.complex64 or amplitudes.device.type != "cpu" or amplitudes.shape[-1] > MAX_ACTIONS:
-        raise ValueError(f"native.amplify needs complex64 CPU rows with at most {MAX_ACTIONS} actions, "
-                         f"got {amplitudes.dtype} on {amplitudes.device} with {amplitudes.shape[-1]} actions")
+    ``amplitudes`` complex64 ``[..., A]`` (1 <= A <= 64), ``action`` integer ``[...]`` (or
+    broadcastable) in [0, A), ``iterations`` L >= 0, int or integer tensor broadcastable to ``[...]``,
+    phases in [0, pi], floats or tensors broadcastable to ``[...]``; ``ValueError``/``TypeError``
+    naming the bad value otherwise (rows are not checked for unit norm; a row of zero or non-finite
+    norm is a ``ValueError``). Returns new rows ``[..., A]``. At phi1 = phi2 = pi (Python floats)
+    the Grover factors come from the recurrence of eq. (11) for L <= 16 and the closed form of
+    eq. (12) above (native_kernel.c), otherwise from the general 2x2 algebra; agrees with
+    ``amplify`` to float32 rounding."""
+    if (not isinstance(amplitudes, torch.Tensor) or amplitudes.dtype != torch.complex64
+            or amplitudes.device.type != "cpu" or amplitudes.ndim < 1 or not 1 <= amplitudes.shape[-1] <= MAX_ACTIONS):
+        got = (f"{amplitudes.dtype} on {amplitudes.device} of shape {tuple(amplitudes.shape)}"
+               if isinstance(amplitudes, torch.Tensor) else type(amplitudes).__name__)
+        raise ValueError(f"native.amplify needs complex64 CPU rows [..., A] with 1 <= A <= {MAX_ACTIONS}, got {got}")
+    batch, A = tuple(amplitudes.shape[:-1]), amplitudes.shape[-1]
+    check_index(action, "action", A)
+    check_same_device("action", action, "amplitudes", amplitudes)
+    check_iterations(iterations, batch, amplitudes)
+    check_phases(phi1, phi2, batch, amplitudes)
+    for name, t in (("action", action), ("iterations", iterations), ("phi1", phi1), ("phi2", phi2)):
+        if isinstance(t, torch.Tensor) and torch.broadcast_shapes(t.shape, batch) != batch:
+            raise ValueError(f"{name} of shape {tuple(t.shape)} does not broadcast to {batch}")
     lib = library()
-    batch, A = amplitudes.shape[:-1], amplitudes.shape[-1]
     rows = torch.view_as_real(amplitudes.contiguous())
     out = torch.empty_like(rows)
     act = action.to(torch.int64).expand(batch).contiguous()
@@ -344,8 +601,18 @@ def amplify(amplitudes: torch.Tensor, action: torch.Tensor, iterations, phi1=mat
     p1, p2 = (torch.zeros(1, dtype=torch.float64) if pi else torch.as_tensor(p, dtype=torch.float64).expand(batch).contiguous()
               for p in (phi1, phi2))  # unused at pi
     args = [rows.data_ptr(), out.data_ptr(), act.data_ptr(), L.data_ptr(), A, int(pi), p1.data_ptr(), p2.data_ptr()]
-    _parallel(lambda lo, hi: lib.qirl_native_amplify(*args, lo, hi), act.numel(), 1 << 14)
+
+    def chunk(lo, hi):
+        info = (_i64 * 2)()
+        return lib.qirl_native_amplify(*args, lo, hi, info), info[0], info[1]
+
+    for code, row, bad in _parallel(chunk, act.numel(), 1 << 14):
+        if code:
+            name, text = _error(lib, code)
+            index = tuple(int(i) for i in torch.unravel_index(torch.tensor(row), batch)) if batch else ()
+            raise ValueError(f"native.amplify: row {index}: {text} ({name}" + (f": value {bad})" if name != "ERR_ZERO_ROW" else ")"))
     return torch.view_as_complex(out)
 
 
-__all__ = ["NativeRunner", "amplify", "available", "library", "supports", "supports_learner"]
+__all__ = ["NativeRunner", "amplify", "available", "cache_file", "library", "supports", "supports_learner",
+           "unavailable_reason"]

@@ -23,7 +23,9 @@
  * chunks of learners or rows.
  */
 
+#include <float.h>
 #include <math.h>
+#include <stddef.h>
 #include <stdint.h>
 
 #define MAX_WRAPPERS 4
@@ -37,34 +39,62 @@ enum { SCHED_PAPER = 0, SCHED_TRUNCATED = 1 };
 enum { WRAP_CAP = 0, WRAP_CLAMP = 1 };
 enum { TARGET_UP = 0, TARGET_SIGNED = 1 };
 
+/* The Job struct, defined once: JOB_FIELDS(F, ARR) lists every field in order as F(type, name) or
+ * ARR(type, name, length). It declares the struct and produces the exported field names, offsets
+ * and sizes, which qirl_torch/native.py compares with its ctypes mirror (_Job) field by field at load. */
+#define JOB_FIELDS(F, ARR)                                                                                   \
+    /* sizes */                                                                                              \
+    F(int64_t, S) F(int64_t, A) F(int64_t, K) F(int64_t, E) F(int64_t, max_episode_steps)                    \
+    /* MDP: next_state/probs/reward [S, A, K], terminal/goal [S]; action_mask [S, A]: the baselines'        \
+       action sets */                                                                                        \
+    F(const int64_t *, next_state) F(const float *, probs) F(const float *, reward)                          \
+    F(const uint8_t *, action_mask) F(const uint8_t *, terminal) F(const uint8_t *, goal)                    \
+    /* algorithm */                                                                                          \
+    F(int64_t, algorithm) F(int64_t, selection) F(int64_t, schedule) F(int64_t, n_wrappers)                  \
+    ARR(int64_t, wrapper_kind, MAX_WRAPPERS) ARR(int64_t, wrapper_arg, MAX_WRAPPERS)                         \
+    F(int64_t, phases_pi) F(int64_t, target_kind) F(int64_t, shrink) F(int64_t, max_iterations)              \
+    F(int64_t, has_stop) F(double, kappa_up) F(double, kappa_down) F(double, stop_tolerance)                 \
+    /* per-learner hyperparameters [B] (float64, int64) and stream keys [B] */                              \
+    F(const double *, eta) F(const double *, gamma) F(const double *, k) F(const double *, phi1)             \
+    F(const double *, phi2) F(const double *, epsilon) F(const double *, temperature)                        \
+    F(const int64_t *, start_state) F(const int64_t *, key_action) F(const int64_t *, key_transition)        \
+    F(const int64_t *, key_explore) F(const int64_t *, key_explore_action)                                   \
+    /* tables: amplitudes [B, S, A, 2] float32 (re, im), values [B, S], q [B, S, A] */                       \
+    F(float *, amp) F(float *, values) F(float *, q)                                                         \
+    /* learner state [B] and records [B, E] */                                                               \
+    F(int64_t *, obs) F(int64_t *, episode) F(int64_t *, episode_steps) F(int64_t *, converged_episode)      \
+    F(float *, episode_return) F(float *, episode_max_dv) F(uint8_t *, finished) F(int64_t *, rec_steps)     \
+    F(float *, rec_returns) F(uint8_t *, rec_success)                                                        \
+    /* control: the lockstep counter at the start, steps to run at most (-1: until finished) */              \
+    F(int64_t, counter0) F(int64_t, max_steps)                                                               \
+    /* out [B]: steps each learner took, its status (0 or an ERR_ code) and the offending value */           \
+    F(int64_t *, steps_taken) F(int64_t *, status) F(int64_t *, status_value)
+
+#define JOB_DECLARE(type, name) type name;
+#define JOB_DECLARE_ARRAY(type, name, n) type name[n];
 typedef struct {
-    /* sizes */
-    int64_t S, A, K, E, max_episode_steps;
-    /* MDP: next_state/probs/reward [S, A, K], terminal/goal [S]; action_mask [S, A]: the baselines' action sets */
-    const int64_t *next_state;
-    const float *probs, *reward;
-    const uint8_t *action_mask, *terminal, *goal;
-    /* algorithm */
-    int64_t algorithm, selection, schedule, n_wrappers, wrapper_kind[MAX_WRAPPERS], wrapper_arg[MAX_WRAPPERS];
-    int64_t phases_pi, target_kind, shrink, max_iterations, has_stop;
-    double kappa_up, kappa_down, stop_tolerance;
-    /* per-learner hyperparameters [B] (float64, int64) and stream keys [B] */
-    const double *eta, *gamma, *k, *phi1, *phi2, *epsilon, *temperature;
-    const int64_t *start_state, *key_action, *key_transition, *key_explore, *key_explore_action;
-    /* tables: amplitudes [B, S, A, 2] float32 (re, im), values [B, S], q [B, S, A] */
-    float *amp, *values, *q;
-    /* learner state [B] and records [B, E] */
-    int64_t *obs, *episode, *episode_steps, *converged_episode;
-    float *episode_return, *episode_max_dv;
-    uint8_t *finished;
-    int64_t *rec_steps;
-    float *rec_returns;
-    uint8_t *rec_success;
-    /* control: the lockstep counter at the start, steps to run at most (-1: until finished);
-       out: steps each learner took [B] */
-    int64_t counter0, max_steps;
-    int64_t *steps_taken;
+    JOB_FIELDS(JOB_DECLARE, JOB_DECLARE_ARRAY)
 } Job;
+
+/* Errors, reported per learner in status[b] (qirl_native_run) or returned (qirl_native_amplify);
+   qirl_native_error_message(code) gives the text. A learner that fails stops before the failing
+   step changes anything: its state is written back as it was before that step. */
+#define NATIVE_ERRORS(X)                                                                                     \
+    X(1, ERR_JOB, "invalid job sizes (S, A, K, E >= 1, A and K <= 64, 0 <= n_wrappers <= 4)")               \
+    X(2, ERR_OBS, "the learner's state (obs) is outside [0, S)")                                             \
+    X(3, ERR_START_STATE, "start_state is outside [0, S)")                                                   \
+    X(4, ERR_EPISODE, "episode is negative")                                                                 \
+    X(5, ERR_EPISODE_STEPS, "episode_steps is negative")                                                     \
+    X(6, ERR_NO_ACTION, "no action has a positive probability (all-zero or NaN amplitudes or selection "     \
+                        "probabilities)")                                                                    \
+    X(7, ERR_ACTION, "the action is outside [0, A)")                                                         \
+    X(8, ERR_ACTION_MASKED, "the sampled action is not allowed in its state (action_mask)")                  \
+    X(9, ERR_NO_OUTCOME, "no outcome of the (state, action) has a positive probability (probs)")             \
+    X(10, ERR_NEXT_STATE, "a next_state entry is outside [0, S)")                                            \
+    X(11, ERR_ZERO_ROW, "an amplitude row has zero or non-finite norm")                                      \
+    X(12, ERR_ITERATIONS, "iterations is negative")
+#define ERROR_ENUM(code, name, text) name = code,
+enum { NATIVE_OK = 0, NATIVE_ERRORS(ERROR_ENUM) };
 
 /* ------------------------------------------------------------------ random numbers (rng.py) */
 static inline uint32_t mix32(uint32_t x) {
@@ -82,7 +112,8 @@ static inline double uniform(int64_t key64, int64_t counter) {
     return (double)h * (1.0 / 4294967296.0);
 }
 
-/* amplitudes.sample_categorical: inverse CDF over float64 running sums, never a zero entry */
+/* amplitudes.sample_categorical: inverse CDF over float64 running sums, never a zero entry;
+   -1 when no entry is positive (all zero or NaN) */
 static int64_t sample_categorical(const double *p, int64_t n, double u) {
     double cdf[MAX_ACTIONS];
     double run = 0.0;
@@ -105,15 +136,24 @@ static inline double clampd(double x, double lo, double hi) { /* torch.clamp: Na
 static inline double safe_sqrt(double x) { return x > 0 ? sqrt(x) : 0.0; }
 
 /* ------------------------------------------------------------------ MDP step (qirl_envs.tabular.step) */
-static void mdp_step(const Job *j, int64_t s, int64_t a, double u, int64_t *next, float *reward) {
+#define UNLIKELY(x) __builtin_expect(!!(x), 0)
+#define OUTSIDE(x, n) ((uint64_t)(x) >= (uint64_t)(n)) /* x < 0 or x >= n */
+
+/* 0, or ERR_NO_OUTCOME / ERR_NEXT_STATE with the offending value in *bad (nothing read out of range) */
+static inline int64_t mdp_step(const Job *j, int64_t s, int64_t a, double u, int64_t *next, float *reward,
+                               int64_t *bad) {
     int64_t base = (s * j->A + a) * j->K, o = 0;
     if (j->K > 1) {
         double p[MAX_ACTIONS];
         for (int64_t i = 0; i < j->K; i++) p[i] = (double)j->probs[base + i];
         o = sample_categorical(p, j->K, u); /* same CDF rule, clamped to the last positive outcome */
+        if (UNLIKELY(o < 0)) return *bad = o, ERR_NO_OUTCOME;
     }
-    *next = j->next_state[base + o];
+    int64_t n = j->next_state[base + o];
+    if (UNLIKELY(OUTSIDE(n, j->S))) return *bad = n, ERR_NEXT_STATE;
+    *next = n;
     *reward = j->reward[base + o];
+    return NATIVE_OK;
 }
 
 /* ------------------------------------------------------------------ schedules (schedules.py) */
@@ -192,20 +232,24 @@ static void general_scales(double g, double b, int64_t Li, double phi1, double p
     *f_b = cm(phase, cadd((cplx){cos_lw, 0}, cs(ratio, cadd(n11, m10_gb))));
 }
 
-/* row <- row * (good ? f_g : f_b), renormalised (float32, as operator._amplify); factors as float32 (re, im) */
-static inline void scale_row(float *row, int64_t A, const uint8_t *good, float sg_re, float sg_im, float sb_re,
-                             float sb_im) {
-    float norm_sq = 0.0f;
+/* row <- row * (good ? f_g : f_b), renormalised (float32, as operator._amplify); factors as float32 (re, im).
+   A scaled row of zero or non-finite norm (an all-zero or non-finite row, or factors that vanish) is not
+   written: ERR_ZERO_ROW. */
+static inline int64_t scale_row(float *row, int64_t A, const uint8_t *good, float sg_re, float sg_im, float sb_re,
+                                float sb_im) {
+    float norm_sq = 0.0f, scaled[2 * MAX_ACTIONS];
     for (int64_t a = 0; a < A; a++) {
         float sr = good[a] ? sg_re : sb_re, si = good[a] ? sg_im : sb_im;
         float re = row[2 * a], im = row[2 * a + 1];
         float nr = re * sr - im * si, ni = re * si + im * sr;
-        row[2 * a] = nr;
-        row[2 * a + 1] = ni;
+        scaled[2 * a] = nr;
+        scaled[2 * a + 1] = ni;
         norm_sq += nr * nr + ni * ni;
     }
+    if (UNLIKELY(!(norm_sq > 0.0f && norm_sq <= FLT_MAX))) return ERR_ZERO_ROW;
     float inv = 1.0f / sqrtf(norm_sq);
-    for (int64_t a = 0; a < 2 * A; a++) row[a] *= inv;
+    for (int64_t a = 0; a < 2 * A; a++) row[a] = scaled[a] * inv;
+    return NATIVE_OK;
 }
 
 /* (g, b) of a good set, from float32 powers: g_raw and total summed in float32, divided in float64 */
@@ -221,8 +265,8 @@ static void good_probability(const float *power, const uint8_t *good, int64_t A,
 }
 
 /* QiRL.reinforce (operator._amplify): Q(phi1, phi2)^L about the row before the update, in place */
-static void amplify_row(float *row, const float *power, int64_t A, int64_t action, int64_t L, int64_t phases_pi,
-                        double phi1, double phi2) {
+static int64_t amplify_row(float *row, const float *power, int64_t A, int64_t action, int64_t L, int64_t phases_pi,
+                           double phi1, double phi2) {
     uint8_t good[MAX_ACTIONS];
     for (int64_t a = 0; a < A; a++) good[a] = a == action;
     double g, b;
@@ -236,12 +280,12 @@ static void amplify_row(float *row, const float *power, int64_t A, int64_t actio
     } else {
         general_scales(g, b, L, phi1, phi2, &f_g, &f_b);
     }
-    scale_row(row, A, good, (float)f_g.re, (float)f_g.im, (float)f_b.re, (float)f_b.im);
+    return scale_row(row, A, good, (float)f_g.re, (float)f_g.im, (float)f_b.re, (float)f_b.im);
 }
 
 /* configs.MatchedQiRL.reinforce (fast.matched_real): target probability, optional shrinking */
-static void reinforce_matched(const Job *j, float *row, const float *power, int64_t action, float reward,
-                              float next_value, float prob, double k) {
+static int64_t reinforce_matched(const Job *j, float *row, const float *power, int64_t action, float reward,
+                                 float next_value, float prob, double k) {
     int64_t A = j->A;
     double g0 = clampd((double)prob, 0.0, 1.0), e = (double)reward + (double)next_value, t;
     if (j->target_kind == TARGET_SIGNED && !(e >= 0)) t = g0 * (1 - clampd(-k * e, 0.0, j->kappa_down));
@@ -260,7 +304,7 @@ static void reinforce_matched(const Job *j, float *row, const float *power, int6
     }
     double g, b;
     good_probability(power, good, A, &g, &b);
-    if (!(g > 0 && t > g)) return;
+    if (!(g > 0 && t > g)) return NATIVE_OK;
     /* phase_matching._grover_steps: Grover iterations first where one matched step cannot reach t */
     double theta = asin(sqrt(clampd(g, 0, 1))), tau = asin(sqrt(clampd(t, 0, 1)));
     double steps = ceil((tau / (3 * theta) - 1) / 2 - 1e-12);
@@ -275,7 +319,7 @@ static void reinforce_matched(const Job *j, float *row, const float *power, int6
     double s = safe_sqrt((1 - t_l) / b_l);
     double u = clampd((t_l - g_l) / (b_l * (1 + s) * 4 * g_l), 0.0, 1.0);
     double sin_phi = 2 * safe_sqrt(u * (1 - u));
-    scale_row(row, A, good, (float)(f_g * (s + 2 * u)), (float)(f_g * sin_phi), (float)(f_b * s), 0.0f);
+    return scale_row(row, A, good, (float)(f_g * (s + 2 * u)), (float)(f_g * sin_phi), (float)(f_b * s), 0.0f);
 }
 
 /* ------------------------------------------------------------------ baselines (baselines.py) */
@@ -303,32 +347,46 @@ static int64_t select_action(const Job *j, int64_t bi, const float *qrow, const 
     return sample_categorical(p, A, uniform(j->key_explore_action[bi], counter));
 }
 
-/* TDControl.lookahead at one state: q(s, a) = sum_k p_k (r_k + gamma V(s'_k)), V(terminal) = 0 */
-static void lookahead(const Job *j, const float *V, float gamma, int64_t s, float *qrow) {
+/* TDControl.lookahead at one state: q(s, a) = sum_k p_k (r_k + gamma V(s'_k)), V(terminal) = 0;
+   ERR_NEXT_STATE with the value in *bad for a next state outside [0, S) */
+static int64_t lookahead(const Job *j, const float *V, float gamma, int64_t s, float *qrow, int64_t *bad) {
     for (int64_t a = 0; a < j->A; a++) {
         float sum = 0.0f;
         for (int64_t o = 0; o < j->K; o++) {
             int64_t i = (s * j->A + a) * j->K + o, n = j->next_state[i];
+            if (UNLIKELY(OUTSIDE(n, j->S))) return *bad = n, ERR_NEXT_STATE;
             float vn = j->terminal[n] ? 0.0f : V[n];
             sum += j->probs[i] * (j->reward[i] + gamma * vn);
         }
         qrow[a] = sum;
     }
+    return NATIVE_OK;
 }
 
 /* ------------------------------------------------------------------ one learner */
-static void run_learner(const Job *j, int64_t bi) {
+/* Runs learner bi; returns 0, or an ERR_ code (also in status[bi], the offending value in status_value[bi]).
+   Every index is checked before it is used (a few predictable branches per step): on a violation the
+   learner stops before the failing step changes anything, and its state is written back. */
+static int64_t run_learner(const Job *j, int64_t bi) {
     int64_t S = j->S, A = j->A, E = j->E;
     float *amp = j->amp ? j->amp + bi * S * A * 2 : 0;
     float *V = j->values ? j->values + bi * S : 0;
     float *Q = j->q ? j->q + bi * S * A : 0;
     const float eta = (float)j->eta[bi], gamma = (float)j->gamma[bi];
     const double k = j->k[bi];
+    const int64_t start = j->start_state[bi];
     int64_t obs = j->obs[bi], episode = j->episode[bi], ep_steps = j->episode_steps[bi];
     float ep_return = j->episode_return[bi], ep_max_dv = j->episode_max_dv[bi];
     int64_t converged = j->converged_episode[bi];
     uint8_t finished = j->finished[bi];
-    int64_t t = 0;
+    int64_t t = 0, err = NATIVE_OK, bad = 0;
+    if (!finished) {
+        if (OUTSIDE(obs, S)) err = ERR_OBS, bad = obs;
+        else if (OUTSIDE(start, S)) err = ERR_START_STATE, bad = start;
+        else if (episode < 0) err = ERR_EPISODE, bad = episode;
+        else if (ep_steps < 0) err = ERR_EPISODE_STEPS, bad = ep_steps;
+        if (err) finished = 1; /* run nothing */
+    }
     for (; !finished && (j->max_steps < 0 || t < j->max_steps); t++) {
         int64_t counter = j->counter0 + t, s = obs, action, next;
         float power[MAX_ACTIONS], qrow[MAX_ACTIONS], reward, delta;
@@ -342,11 +400,20 @@ static void run_learner(const Job *j, int64_t bi) {
             }
             action = sample_categorical(p, A, uniform(j->key_action[bi], counter));
         } else {
-            if (j->algorithm == ALG_TD) lookahead(j, V, gamma, s, qrow);
-            else for (int64_t a = 0; a < A; a++) qrow[a] = Q[s * A + a];
+            if (j->algorithm == ALG_TD) {
+                err = lookahead(j, V, gamma, s, qrow, &bad);
+                if (UNLIKELY(err)) break;
+            } else {
+                for (int64_t a = 0; a < A; a++) qrow[a] = Q[s * A + a];
+            }
             action = select_action(j, bi, qrow, j->action_mask + s * A, counter);
         }
-        mdp_step(j, s, action, j->K > 1 ? uniform(j->key_transition[bi], counter) : 0.0, &next, &reward);
+        if (UNLIKELY(OUTSIDE(action, A) || !j->action_mask[s * A + action])) {
+            err = action < 0 ? ERR_NO_ACTION : (action >= A ? ERR_ACTION : ERR_ACTION_MASKED), bad = action;
+            break;
+        }
+        err = mdp_step(j, s, action, j->K > 1 ? uniform(j->key_transition[bi], counter) : 0.0, &next, &reward, &bad);
+        if (UNLIKELY(err)) break;
         uint8_t terminated = j->terminal[next];
         /* update */
         if (j->algorithm == ALG_Q) {
@@ -366,10 +433,14 @@ static void run_learner(const Job *j, int64_t bi) {
             if (j->algorithm != ALG_TD) { /* then amplify the row, with V(s') read after the TD step */
                 float next_value = terminated ? 0.0f : V[next], prob = power[action];
                 if (j->algorithm == ALG_QIRL)
-                    amplify_row(row, power, A, action, iterations(j, reward, next_value, prob, k), j->phases_pi,
-                                j->phi1[bi], j->phi2[bi]);
+                    err = amplify_row(row, power, A, action, iterations(j, reward, next_value, prob, k), j->phases_pi,
+                                      j->phi1[bi], j->phi2[bi]);
                 else
-                    reinforce_matched(j, row, power, action, reward, next_value, prob, k);
+                    err = reinforce_matched(j, row, power, action, reward, next_value, prob, k);
+                if (UNLIKELY(err)) { /* the row is untouched: undo the TD step too */
+                    V[s] = v, bad = s;
+                    break;
+                }
             }
         }
         /* bookkeeping (TabularLearner.step) */
@@ -389,7 +460,7 @@ static void run_learner(const Job *j, int64_t bi) {
             }
             episode += 1;
             if (episode >= E) finished = 1;
-            obs = j->start_state[bi];
+            obs = start;
             ep_steps = 0;
             ep_return = 0.0f;
             ep_max_dv = 0.0f;
@@ -403,29 +474,87 @@ static void run_learner(const Job *j, int64_t bi) {
     j->episode_return[bi] = ep_return;
     j->episode_max_dv[bi] = ep_max_dv;
     j->converged_episode[bi] = converged;
-    j->finished[bi] = finished;
+    j->finished[bi] = err ? j->finished[bi] : finished;
     j->steps_taken[bi] = t;
+    j->status[bi] = err;
+    j->status_value[bi] = bad;
+    return err;
 }
 
+/* ------------------------------------------------------------------ entry points */
 int64_t qirl_native_max_actions(void) { return MAX_ACTIONS; }
 
 int64_t qirl_native_job_size(void) { return (int64_t)sizeof(Job); }
 
-void qirl_native_run(const Job *job, int64_t lo, int64_t hi) {
-    for (int64_t b = lo; b < hi; b++) run_learner(job, b);
+#define JOB_NAME(type, name) "," #name
+#define JOB_NAME_ARRAY(type, name, n) "," #name
+static const char job_field_names[] = JOB_FIELDS(JOB_NAME, JOB_NAME_ARRAY);
+#define JOB_OFFSET(type, name) (int64_t)offsetof(Job, name),
+#define JOB_OFFSET_ARRAY(type, name, n) (int64_t)offsetof(Job, name),
+static const int64_t job_field_offsets[] = {JOB_FIELDS(JOB_OFFSET, JOB_OFFSET_ARRAY)};
+#define JOB_SIZE(type, name) (int64_t)sizeof(((Job *)0)->name),
+#define JOB_SIZE_ARRAY(type, name, n) (int64_t)sizeof(((Job *)0)->name),
+static const int64_t job_field_sizes[] = {JOB_FIELDS(JOB_SIZE, JOB_SIZE_ARRAY)};
+#define JOB_NUM_FIELDS ((int64_t)(sizeof(job_field_offsets) / sizeof(job_field_offsets[0])))
+
+/* Job's field names in order, comma-separated */
+const char *qirl_native_job_field_names(void) { return job_field_names + 1; }
+
+/* offsetof / sizeof of every field of Job into out[0 .. min(n, count)); returns the count */
+int64_t qirl_native_job_offsets(int64_t *out, int64_t n) {
+    for (int64_t i = 0; i < n && i < JOB_NUM_FIELDS; i++) out[i] = job_field_offsets[i];
+    return JOB_NUM_FIELDS;
+}
+
+int64_t qirl_native_job_field_sizes(int64_t *out, int64_t n) {
+    for (int64_t i = 0; i < n && i < JOB_NUM_FIELDS; i++) out[i] = job_field_sizes[i];
+    return JOB_NUM_FIELDS;
+}
+
+#define ERROR_TEXT(code, name, text) case code: return text;
+/* the text of an ERR_ code ("" for 0, "unknown error" otherwise) */
+const char *qirl_native_error_message(int64_t code) {
+    switch (code) {
+    case NATIVE_OK: return "";
+    NATIVE_ERRORS(ERROR_TEXT)
+    default: return "unknown error";
+    }
+}
+
+#define ERROR_NAME(code, name, text) case code: return #name;
+/* the name of an ERR_ code ("NATIVE_OK" for 0, "" when unknown) */
+const char *qirl_native_error_name(int64_t code) {
+    switch (code) {
+    case NATIVE_OK: return "NATIVE_OK";
+    NATIVE_ERRORS(ERROR_NAME)
+    default: return "";
+    }
+}
+
+/* Runs learners [lo, hi) of the batch described by job; returns how many of them failed (status[b] != 0). */
+int64_t qirl_native_run(const Job *job, int64_t lo, int64_t hi) {
+    int64_t failed = 0;
+    if (job->S < 1 || job->A < 1 || job->A > MAX_ACTIONS || job->K < 1 || job->K > MAX_ACTIONS || job->E < 1 ||
+        job->n_wrappers < 0 || job->n_wrappers > MAX_WRAPPERS) {
+        for (int64_t b = lo; b < hi; b++) job->status[b] = ERR_JOB, job->status_value[b] = 0, job->steps_taken[b] = 0;
+        return hi > lo ? hi - lo : 0;
+    }
+    for (int64_t b = lo; b < hi; b++) failed += run_learner(job, b) != NATIVE_OK;
+    return failed;
 }
 
 /* operator._amplify at phi1 = phi2 = pi on rows [lo, hi), in blocks of AMP_BLOCK rows so that the
    per-row float64 work (g, b, the Grover recurrence) runs in SIMD lanes (#pragma omp simd, compiled
    with -fopenmp-simd: no OpenMP runtime). Rows with L > GROVER_RECURRENCE_MAX go through amplify_row.
-   The arithmetic per row is amplify_row's (same operations, same order), so the results are equal. */
+   The arithmetic per row is amplify_row's (same operations, same order), so the results are equal.
+   Returns the first row of zero or non-finite norm (ERR_ZERO_ROW), or -1. */
 #define AMP_BLOCK 16
-static inline __attribute__((always_inline)) void amplify_grover_rows(const float *rows, float *out,
-                                                                      const int64_t *action, const int64_t *iters,
-                                                                      const int64_t A, int64_t lo, int64_t hi) {
+static inline __attribute__((always_inline)) int64_t amplify_grover_rows(const float *rows, float *out,
+                                                                         const int64_t *action, const int64_t *iters,
+                                                                         const int64_t A, int64_t lo, int64_t hi) {
     for (int64_t r0 = lo; r0 < hi; r0 += AMP_BLOCK) {
         int64_t n = hi - r0 < AMP_BLOCK ? hi - r0 : AMP_BLOCK, maxL = 0, nrest = 0, rest[AMP_BLOCK], L[AMP_BLOCK];
-        float total[AMP_BLOCK], g_raw[AMP_BLOCK];
+        float total[AMP_BLOCK], g_raw[AMP_BLOCK], norms[AMP_BLOCK];
         double g[AMP_BLOCK], b[AMP_BLOCK], x[AMP_BLOCK], y[AMP_BLOCK];
 #pragma omp simd
         for (int64_t i = 0; i < n; i++) {
@@ -467,12 +596,16 @@ static inline __attribute__((always_inline)) void amplify_grover_rows(const floa
                 float s = a == ac ? fg : fb, re = row[2 * a] * s - row[2 * a + 1] * 0.0f, im = row[2 * a] * 0.0f + row[2 * a + 1] * s;
                 norm_sq += re * re + im * im;
             }
+            norms[i] = norm_sq;
             float inv = 1.0f / sqrtf(norm_sq);
             for (int64_t a = 0; a < A; a++) {
                 float s = a == ac ? fg : fb, re = row[2 * a] * s - row[2 * a + 1] * 0.0f, im = row[2 * a] * 0.0f + row[2 * a + 1] * s;
                 dst[2 * a] = re * inv, dst[2 * a + 1] = im * inv;
             }
         }
+        for (int64_t i = 0; i < n; i++)
+            if (UNLIKELY(iters[r0 + i] <= GROVER_RECURRENCE_MAX && !(norms[i] > 0.0f && norms[i] <= FLT_MAX)))
+                return r0 + i;
         for (int64_t j = 0; j < nrest; j++) { /* large L: the closed form, row by row */
             int64_t r = rest[j];
             float power[MAX_ACTIONS], *dst = out + r * A * 2;
@@ -480,31 +613,45 @@ static inline __attribute__((always_inline)) void amplify_grover_rows(const floa
                 dst[2 * a] = rows[r * A * 2 + 2 * a], dst[2 * a + 1] = rows[r * A * 2 + 2 * a + 1];
                 power[a] = dst[2 * a] * dst[2 * a] + dst[2 * a + 1] * dst[2 * a + 1];
             }
-            amplify_row(dst, power, A, action[r], iters[r], 1, 0.0, 0.0);
+            if (UNLIKELY(amplify_row(dst, power, A, action[r], iters[r], 1, 0.0, 0.0))) return r;
         }
     }
+    return -1;
 }
 
 /* operator._amplify on rows [lo, hi) of a batch: rows/out [N, A, 2] float32 (out may be rows),
-   action/iterations [N] int64, phi1/phi2 [N] float64 (unused when phases_pi). */
-void qirl_native_amplify(const float *rows, float *out, const int64_t *action, const int64_t *iters, int64_t A,
-                         int64_t phases_pi, const double *phi1, const double *phi2, int64_t lo, int64_t hi) {
+   action/iterations [N] int64, phi1/phi2 [N] float64 (unused when phases_pi). Returns 0, or an ERR_ code
+   with the row in info[0] and the offending value in info[1]: ERR_JOB (A outside [1, 64]), ERR_ACTION
+   (outside [0, A)), ERR_ITERATIONS (< 0), all checked before any row is written; ERR_ZERO_ROW (a row
+   of zero or non-finite norm; out's rows from it on are unspecified). */
+int64_t qirl_native_amplify(const float *rows, float *out, const int64_t *action, const int64_t *iters, int64_t A,
+                            int64_t phases_pi, const double *phi1, const double *phi2, int64_t lo, int64_t hi,
+                            int64_t *info) {
+    if (A < 1 || A > MAX_ACTIONS) return info[0] = lo, info[1] = A, ERR_JOB;
+    for (int64_t r = lo; r < hi; r++) {
+        if (UNLIKELY(OUTSIDE(action[r], A))) return info[0] = r, info[1] = action[r], ERR_ACTION;
+        if (UNLIKELY(iters[r] < 0)) return info[0] = r, info[1] = iters[r], ERR_ITERATIONS;
+    }
+    int64_t bad = -1;
     if (phases_pi) { /* the common action counts as constants, so the inner loops unroll */
         switch (A) {
-        case 2: amplify_grover_rows(rows, out, action, iters, 2, lo, hi); return;
-        case 4: amplify_grover_rows(rows, out, action, iters, 4, lo, hi); return;
-        case 8: amplify_grover_rows(rows, out, action, iters, 8, lo, hi); return;
-        default: amplify_grover_rows(rows, out, action, iters, A, lo, hi); return;
+        case 2: bad = amplify_grover_rows(rows, out, action, iters, 2, lo, hi); break;
+        case 4: bad = amplify_grover_rows(rows, out, action, iters, 4, lo, hi); break;
+        case 8: bad = amplify_grover_rows(rows, out, action, iters, 8, lo, hi); break;
+        default: bad = amplify_grover_rows(rows, out, action, iters, A, lo, hi); break;
+        }
+    } else {
+        float power[MAX_ACTIONS];
+        for (int64_t r = lo; r < hi && bad < 0; r++) {
+            const float *src = rows + r * A * 2;
+            float *dst = out + r * A * 2;
+            for (int64_t a = 0; a < A; a++) {
+                dst[2 * a] = src[2 * a], dst[2 * a + 1] = src[2 * a + 1];
+                power[a] = src[2 * a] * src[2 * a] + src[2 * a + 1] * src[2 * a + 1];
+            }
+            if (amplify_row(dst, power, A, action[r], iters[r], 0, phi1[r], phi2[r])) bad = r;
         }
     }
-    float power[MAX_ACTIONS];
-    for (int64_t r = lo; r < hi; r++) {
-        const float *src = rows + r * A * 2;
-        float *dst = out + r * A * 2;
-        for (int64_t a = 0; a < A; a++) {
-            dst[2 * a] = src[2 * a], dst[2 * a + 1] = src[2 * a + 1];
-            power[a] = src[2 * a] * src[2 * a] + src[2 * a + 1] * src[2 * a + 1];
-        }
-        amplify_row(dst, power, A, action[r], iters[r], phases_pi, phases_pi ? 0 : phi1[r], phases_pi ? 0 : phi2[r]);
-    }
+    if (bad >= 0) return info[0] = bad, info[1] = 0, ERR_ZERO_ROW;
+    return NATIVE_OK;
 }
