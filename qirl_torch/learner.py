@@ -7,8 +7,12 @@ learner stops once it has finished ``num_episodes`` episodes, or, with ``stop_to
 after the first episode in which every update had |Delta V(s)| <= e (the stopping rule of Fig. 1).
 
 Randomness: learner b draws the uniforms of step t from a counter-based hash of (seed_b, stream, t)
-(:mod:`qirl_torch.rng`), so learner b does exactly the same thing in a batch of any size, and a
-resumed run continues exactly as an uninterrupted one. The device is the MDP's.
+(:mod:`qirl_torch.rng`), so learner b draws the same numbers in a batch of any size, and a resumed
+run continues exactly as an uninterrupted one (records, tables and ``total_steps``). Its results
+are bit-for-bit independent of the batch on the native backend and, with complex128 tables, on the
+batched ones; at complex64 the batched backends' vectorised kernels may round a row differently at
+another batch size, which the paper's rule can amplify into another action (tests/test_learner.py).
+The device is the MDP's.
 
 Records, per learner and episode (``[B, num_episodes]``): steps, return, success (ended in one of
 ``goal_states``, default the MDP's terminal states); plus the final tables.
@@ -37,7 +41,9 @@ from .validation import (action_set, check_algorithm, check_count, check_finite_
 #: ``backend=`` values: the batched ones of :mod:`qirl_torch.fast` and the learner-major C kernel.
 BACKENDS = _BATCHED_BACKENDS + ("native",)
 
-#: Host synchronisations are needed only to know when every learner is done; check this often.
+#: Host synchronisations are needed only to know when every learner is done; the loop checks at
+#: the start of each run() call and whenever the step counter is a multiple of this, so a run
+#: resumed from a checkpoint ends at the same counter (``total_steps``) as an uninterrupted one.
 DONE_CHECK_EVERY = 64
 
 CHECKPOINT_VERSION = 1
@@ -259,7 +265,7 @@ class TabularLearner:
             step = self._fused
         start = counter = self.counter  # a host-side copy of state["counter"], so the loop never syncs
         while max_steps is None or counter - start < max_steps:
-            if (counter - start) % DONE_CHECK_EVERY == 0 and bool(self.state["finished"].all()):
+            if (counter == start or counter % DONE_CHECK_EVERY == 0) and bool(self.state["finished"].all()):
                 break
             step()
             counter += 1
@@ -281,7 +287,10 @@ class TabularLearner:
             segment = limit - done if checkpoint_path is None else min(limit - done, checkpoint_every)
             busiest = self._native.run(None if segment == math.inf else int(segment))
             if busiest < segment:  # every learner finished inside this segment
-                done = min(limit, -(-(done + busiest) // DONE_CHECK_EVERY) * DONE_CHECK_EVERY)
+                end = start + done + busiest  # the lockstep loop notices at the next check
+                if end > start:
+                    end = -(-end // DONE_CHECK_EVERY) * DONE_CHECK_EVERY
+                done = min(limit, end - start)
                 break
             done += int(segment)
             self.state["counter"].fill_(start + done)

@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from conftest import random_mdp
-from qirl_torch import Hyperparameters, QiRL, TDControl
+from qirl_torch import Hyperparameters, QiRL, QLearning, TDControl
 from qirl_torch.distributed import run_study, split
 from qirl_torch.learner import train
 
@@ -23,12 +23,23 @@ def assert_same(a, b):
         assert torch.equal(a.tables[key], b.tables[key]), key
 
 
-@pytest.mark.parametrize("make", [lambda m: QiRL(), lambda m: TDControl(m)])
-def test_local_chunks_merge_into_one_run(make):
+MAKERS = {"qirl": lambda m: QiRL(), "qirl-complex128": lambda m: QiRL(dtype=torch.complex128),
+          "td": lambda m: TDControl(m), "q": lambda m: QLearning(m.action_mask, "boltzmann")}
+#: every backend; complex64 QiRL on the native backend only, since the batched ones' vectorised
+#: complex64 kernels may round differently at another batch size (tests/test_learner.py)
+CASES = [("qirl", "native"), ("qirl-complex128", "readable"), ("qirl-complex128", "fused")] + \
+        [(n, b) for n in ("td", "q") for b in ("readable", "fused", "native")]
+
+
+@pytest.mark.parametrize("name,backend", CASES)
+def test_local_chunks_merge_into_one_run(name, backend):
     mdp = random_mdp(seed=4)
     hp = study()
-    one = train(mdp, make(mdp), hp, 12, max_episode_steps=30)
-    assert_same(run_study(mdp, make(mdp), hp, 12, chunk_size=64, executor="local", max_episode_steps=30), one)
+    make = MAKERS[name]
+    one = train(mdp, make(mdp), hp, 12, max_episode_steps=30, backend=backend)
+    assert int(one.success.sum()) > 0 and float(one.returns.abs().sum()) > 0
+    merged = run_study(mdp, make(mdp), hp, 12, chunk_size=64, executor="local", max_episode_steps=30, backend=backend)
+    assert_same(merged, one)
 
 
 def test_split_sizes_and_errors():

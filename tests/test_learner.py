@@ -10,6 +10,7 @@ from conftest import random_mdp, small_chain
 from oracles import loop_learner, paper_schedule
 from qirl_torch import Hyperparameters, QiRL, QLearning, TabularLearner, TDControl
 from qirl_torch.checkpoint_io import CheckpointError
+from qirl_torch.configs import make_qirl
 from qirl_torch.schedules import PaperSchedule
 
 ALGORITHMS = ["qirl", "td_epsilon_greedy", "td_boltzmann", "q_epsilon_greedy", "q_boltzmann"]
@@ -18,6 +19,8 @@ ALGORITHMS = ["qirl", "td_epsilon_greedy", "td_boltzmann", "q_epsilon_greedy", "
 def make_algorithm(name, mdp):
     if name == "qirl":
         return QiRL(PaperSchedule(), dtype=torch.complex128)
+    if name in ("paper", "matched+shrink"):
+        return make_qirl(name)
     selection = name.split("_", 1)[1]
     return TDControl(mdp, selection) if name.startswith("td") else QLearning(mdp.action_mask, selection)
 
@@ -46,17 +49,42 @@ def test_batch_of_one_matches_loop_oracle(name, mdp_kind):
         np.testing.assert_allclose(res.tables["values"][0].numpy(), V, atol=1e-6)
 
 
-@pytest.mark.parametrize("name", ALGORITHMS)
-def test_batch_equals_separate_runs(name):
+BACKENDS = ("readable", "fused", "native")
+#: (algorithm, backend) pairs: every backend, every algorithm it runs (native: complex64 tables)
+#: (algorithm, backend) pairs: every backend, every algorithm it runs. Batch independence is exact
+#: for complex128 tables on the batched backends and for the native kernel (learner-major); at
+#: complex64 the batched backends' vectorised kernels round some rows differently at other batch
+#: sizes, and the paper's rule can turn a last-bit difference into another action (measured here:
+#: records of the paper and matched+shrink rules differ at B = 4 vs B = 1), so those pairs are
+#: compared on the native backend only.
+PAIRS = [(n, b) for n in ALGORITHMS + ["paper", "matched+shrink"] for b in BACKENDS
+         if (n, b) != ("qirl", "native") and not (n in ("paper", "matched+shrink") and b != "native")]
+
+
+def assert_same_records(a, b, exact_tables=True, atol=1e-6):
+    """Records equal; tables equal (or within ``atol`` where kernels may round differently)."""
+    for key in ("steps", "returns", "success", "episodes_done", "converged_episode"):
+        assert torch.equal(getattr(a, key), getattr(b, key)), key
+    for key in a.tables:
+        if exact_tables:
+            assert torch.equal(a.tables[key], b.tables[key]), key
+        else:
+            torch.testing.assert_close(a.tables[key], b.tables[key], atol=atol, rtol=0, msg=key)
+
+
+@pytest.mark.parametrize("name,backend", PAIRS)
+def test_batch_equals_separate_runs(name, backend):
     mdp = random_mdp(seed=5)
     hp = Hyperparameters.create(eta=[0.1, 0.3, 0.5, 0.2], seed=[1, 2, 3, 4], start_state=[0, 1, 2, 0],
                                 phi1=[math.pi, 1.0, 2.0, 3.0], temperature=[1.0, 2.0, 0.5, 1.0])
-    batched = TabularLearner(mdp, make_algorithm(name, mdp), hp, num_episodes=15, max_episode_steps=30).run()
+    batched = TabularLearner(mdp, make_algorithm(name, mdp), hp, num_episodes=15, max_episode_steps=30,
+                             backend=backend).run()
+    assert int(batched.success.sum()) > 0  # the records compared below are not trivially empty
     for b in range(4):
         alone = TabularLearner(mdp, make_algorithm(name, mdp), hp.select(slice(b, b + 1)), num_episodes=15,
-                               max_episode_steps=30).run()
-        assert torch.equal(batched.steps[b], alone.steps[0])
-        assert torch.equal(batched.returns[b], alone.returns[0])
+                               max_episode_steps=30, backend=backend).run()
+        for key in ("steps", "returns", "success", "episodes_done", "converged_episode"):
+            assert torch.equal(getattr(batched, key)[b], getattr(alone, key)[0]), key
         for key in batched.tables:  # vectorised kernels may round differently at other batch sizes
             torch.testing.assert_close(batched.tables[key][b], alone.tables[key][0], atol=1e-6, rtol=0, msg=key)
 
@@ -90,20 +118,24 @@ def test_stopping_rule():
     assert (res.episodes_done < 500).all()
 
 
-def test_checkpoint_resume_equals_uninterrupted(tmp_path):
+@pytest.mark.parametrize("name,backend", [(n, b) for n in ("qirl", "paper", "matched+shrink", "td_boltzmann", "q_epsilon_greedy")
+                                         for b in BACKENDS if (n, b) != ("qirl", "native")])
+def test_checkpoint_resume_equals_uninterrupted(tmp_path, name, backend):
     mdp = random_mdp(seed=1)
     hp = Hyperparameters.create(6, eta=0.2, seed=torch.arange(6), phi1=1.5)
-    full = TabularLearner(mdp, QiRL(), hp, 40, 25).run()
+    make = lambda: TabularLearner(mdp, make_algorithm(name, mdp), hp, 40, 25, backend=backend)  # noqa: E731
+    full = make().run()
     path = str(tmp_path / "ckpt.pt")
-    first = TabularLearner(mdp, QiRL(), hp, 40, 25)
-    first.run(max_steps=137, checkpoint_path=path)
+    first = make()
+    first.run(max_steps=61, checkpoint_path=path, checkpoint_every=25)
     sd = torch.load(path, weights_only=True)  # loadable with weights_only
-    assert int(sd["state"]["counter"]) == 137
-    resumed = TabularLearner(mdp, QiRL(), hp, 40, 25)
+    assert int(sd["state"]["counter"]) == 61
+    resumed = make()
     resumed.load_checkpoint(path)
     res = resumed.run()
-    assert torch.equal(res.steps, full.steps)
-    assert torch.equal(res.tables["amplitudes"], full.tables["amplitudes"])
+    assert_same_records(res, full)
+    assert res.total_steps == full.total_steps  # the end check is aligned to the counter, not to the resume
+    assert int(full.success.sum()) > 0 and full.total_steps > 61
 
 
 def test_checkpoint_errors(tmp_path):
