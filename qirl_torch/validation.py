@@ -192,20 +192,25 @@ def check_tables(tables: dict, template: dict, mask: torch.Tensor, where: str = 
         _check_finite(t, f"{where}[{key!r}]")
     amp = tables.get("amplitudes")
     if amp is not None and amp.is_complex():
-        name = f"{where}['amplitudes']"
-        power = amp.abs().square()
-        off = (power > 0) & ~mask
-        if off.any():
-            idx = _first(off)
-            raise ValueError(f"{name} must be 0 on actions outside A(s); (learner, state, action) {idx} has "
-                             f"|alpha|^2 = {power[idx].item():.6g}")
-        norms = power.sum(-1, dtype=torch.float64)
-        err = torch.where(mask.any(-1), (norms - 1).abs(), 0.0)
-        tol = NORM_TOLERANCE[amp.dtype]
-        if err.numel() and err.max() > tol:
-            idx = tuple(int(i) for i in torch.unravel_index(err.argmax(), err.shape))
-            raise ValueError(f"{name} rows must be normalised (sum |alpha|^2 = 1 within {tol}); (learner, state) {idx} "
-                             f"has sum |alpha|^2 = {norms[idx].item():.8g}")
+        check_amplitude_values(amp, mask, f"{where}['amplitudes']")
+
+
+def check_amplitude_values(amp: torch.Tensor, mask: torch.Tensor, name: str = "amplitudes") -> None:
+    """Complex amplitudes ``[..., S, A]``: finite, exactly zero outside ``mask`` ``[S, A]``, rows
+    with a valid action normalised within :data:`qirl_torch._checks.NORM_TOLERANCE`."""
+    _check_finite(amp, name)
+    power = amp.abs().square()
+    off = (power > 0) & ~mask
+    if off.any():
+        idx = _first(off)
+        raise ValueError(f"{name} must be 0 on actions outside A(s); index {idx} has |alpha|^2 = {power[idx].item():.6g}")
+    norms = power.sum(-1, dtype=torch.float64)
+    err = torch.where(mask.any(-1), (norms - 1).abs(), 0.0)
+    tol = NORM_TOLERANCE[amp.dtype]
+    if err.numel() and err.max() > tol:
+        idx = tuple(int(i) for i in torch.unravel_index(err.argmax(), err.shape))
+        raise ValueError(f"{name} rows must be normalised (sum |alpha|^2 = 1 within {tol}); row {idx} "
+                         f"has sum |alpha|^2 = {norms[idx].item():.8g}")
 
 
 def _check_interval(x: torch.Tensor, name: str, lo, hi) -> None:
@@ -271,5 +276,5 @@ def check_finite_result(tables: dict, where: str = "tables") -> None:
                                      "rescale the rewards")
 
 
-__all__ = ["MAX_COUNT", "action_set", "check_algorithm", "check_count", "check_finite_result", "check_hparams",
+__all__ = ["MAX_COUNT", "action_set", "check_algorithm", "check_amplitude_values", "check_count", "check_finite_result", "check_hparams",
            "check_learner", "check_learner_state", "check_reachable_actions", "check_tables", "reachable_states", "specs"]

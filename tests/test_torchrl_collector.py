@@ -305,6 +305,21 @@ def test_load_is_all_or_nothing_and_malformed_files_are_checkpoint_errors(tmp_pa
         load_checkpoint(path, {"tables": tables, "policy": policy}, generators={"env": env._rng})
     assert all(torch.equal(v, before[k]) for k, v in tables.core_tables().items())
     assert torch.equal(policy.counter, counter) and torch.equal(env._rng.get_state(), rng_state)
+    for entry, bad, message in (("table", float("nan"), r"non-finite value \(nan\+0j\)"), ("table", 2.0, "must be normalised")):
+        crafted = torch.load(path, weights_only=True)
+        amp = crafted["modules"]["tables"]["amplitude_table.table"]
+        amp.view(-1)[0] = bad
+        crafted["generators"]["env"] = rng_state
+        torch.save(crafted, path)
+        with pytest.raises(ValueError, match=message):
+            load_checkpoint(path, {"policy": policy, "tables": tables})  # policy loads first, then is put back
+        assert all(torch.equal(v, before[k]) for k, v in tables.core_tables().items())
+        assert torch.equal(policy.counter, counter)
+    crafted = torch.load(path, weights_only=True)
+    crafted["modules"]["policy"]["counter"].fill_(-7)
+    torch.save(crafted, path)
+    with pytest.raises(ValueError, match="counter must be >= 0, got -7"):
+        load_checkpoint(path, {"policy": policy})
     del state["modules"]
     torch.save(state, path)
     with pytest.raises(CheckpointError, match="no 'modules' entry"):

@@ -137,6 +137,12 @@ class TabularPolicy(TensorDictModuleBase):
         self._local = None  # (salt, counter) in worker processes
 
     # -- randomness -------------------------------------------------------------------------------
+    def _load_from_state_dict(self, state_dict, prefix, local_metadata, strict, missing_keys, unexpected_keys, error_msgs):
+        got = state_dict.get(prefix + "counter")
+        if isinstance(got, torch.Tensor) and got.numel() == 1 and not got.is_floating_point() and int(got) < 0:
+            raise ValueError(f"{type(self).__name__}: checkpoint counter must be >= 0, got {int(got)}")
+        super()._load_from_state_dict(state_dict, prefix, local_metadata, strict, missing_keys, unexpected_keys, error_msgs)
+
     def _entry_seeds(self, n: int) -> torch.Tensor:
         if self.tables.per_learner:
             return self.seed

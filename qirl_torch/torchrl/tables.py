@@ -25,6 +25,8 @@ import warnings
 import torch
 from torch import nn
 
+from ..validation import check_amplitude_values
+
 
 ENCODINGS = ("index", "one_hot")
 
@@ -124,6 +126,13 @@ class _Table(nn.Module):
     def extra_repr(self) -> str:
         return f"shape={tuple(self.table.shape)}, dtype={self.table.dtype}, per_learner={self.per_learner}"
 
+    def _check_values(self, got: torch.Tensor, state_dict: dict, prefix: str) -> None:
+        """A loaded table's values: finite (ValueError naming the entry and value)."""
+        bad = ~torch.isfinite(got)
+        if bad.any():
+            idx = tuple(int(i) for i in bad.nonzero()[0])
+            raise ValueError(f"{type(self).__name__}: checkpoint table has a non-finite value {got[idx].item()} at {idx}")
+
     def _load_from_state_dict(self, state_dict, prefix, local_metadata, strict, missing_keys, unexpected_keys, error_msgs):
         key = prefix + "table"
         if key in state_dict:
@@ -133,6 +142,7 @@ class _Table(nn.Module):
                                  f"this table {tuple(self.table.shape)}")
             if got.dtype != self.table.dtype:
                 raise TypeError(f"{type(self).__name__}: checkpoint table has dtype {got.dtype}, this table {self.table.dtype}")
+            self._check_values(got, state_dict, prefix)
         super()._load_from_state_dict(state_dict, prefix, local_metadata, strict, missing_keys, unexpected_keys, error_msgs)
 
 
@@ -181,6 +191,13 @@ class AmplitudeTable(_Table):
     @property
     def num_actions(self) -> int:
         return self.table.shape[-1]
+
+    def _check_values(self, got: torch.Tensor, state_dict: dict, prefix: str) -> None:
+        """Finite, zero outside the (loaded) action mask, rows normalised."""
+        mask = state_dict.get(prefix + "action_mask", self.action_mask)
+        if not isinstance(mask, torch.Tensor) or mask.dtype != torch.bool or mask.shape != self.action_mask.shape:
+            raise ValueError(f"{type(self).__name__}: checkpoint action_mask must be bool {tuple(self.action_mask.shape)}")
+        check_amplitude_values(got, mask.to(got.device), f"{type(self).__name__}: checkpoint table")
 
     def check_complex(self) -> None:
         if not self.table.is_complex():
