@@ -568,6 +568,13 @@ def _parallel(fn, n: int, chunk: int) -> list:
     return list(_executor(torch.get_num_threads()).map(lambda c: fn(*c), chunks))
 
 
+def _broadcasts_to(shape, batch: tuple) -> bool:
+    try:
+        return torch.broadcast_shapes(shape, batch) == batch
+    except RuntimeError:
+        return False
+
+
 def amplify(amplitudes: torch.Tensor, action: torch.Tensor, iterations, phi1=math.pi, phi2=math.pi) -> torch.Tensor:
     """:func:`qirl_torch.amplify` in C for complex64 rows on the CPU.
 
@@ -590,7 +597,7 @@ def amplify(amplitudes: torch.Tensor, action: torch.Tensor, iterations, phi1=mat
     check_iterations(iterations, batch, amplitudes)
     check_phases(phi1, phi2, batch, amplitudes)
     for name, t in (("action", action), ("iterations", iterations), ("phi1", phi1), ("phi2", phi2)):
-        if isinstance(t, torch.Tensor) and torch.broadcast_shapes(t.shape, batch) != batch:
+        if isinstance(t, torch.Tensor) and not _broadcasts_to(t.shape, batch):
             raise ValueError(f"{name} of shape {tuple(t.shape)} does not broadcast to {batch}")
     lib = library()
     rows = torch.view_as_real(amplitudes.contiguous())
