@@ -213,3 +213,184 @@ def test_unbuildable_kernel_falls_back_to_fused_with_a_warning(monkeypatch, tmp_
         learner = TabularLearner(small_chain(), QiRL(), Hyperparameters.create(2), 3, backend="native")
     assert learner.backend == "fused"
     assert TabularLearner(small_chain(), QiRL(), Hyperparameters.create(2), 3).backend == "fused"  # auto
+
+
+# ---------------------------------------------------------------- the kernel defends itself
+# TabularLearner.run validates everything first; these drive NativeRunner directly, past that
+# check, to show the C kernel refuses an out-of-range index itself (an error code per learner).
+
+def _runner(mdp, name, corrupt, B=6):
+    """A native learner (state, tables and MDP valid at construction), ``corrupt(learner)`` applied,
+    its NativeRunner, and a snapshot of its state and tables."""
+    lr = TabularLearner(mdp, make(name, mdp), Hyperparameters.create(B, seed=torch.arange(B), eta=0.1), 4, 20,
+                        backend="native")
+    lr.run(max_steps=3)
+    corrupt(lr)
+    snapshot = {k: v.clone() for k, v in {**lr.state, **lr.tables}.items()}
+    return lr, native.NativeRunner(lr), snapshot
+
+
+def _set(group, key, index, value):
+    def corrupt(lr):
+        getattr(lr, group)[key][index] = value
+    return corrupt
+
+
+def _amplitudes_at_obs(row):
+    def corrupt(lr):
+        lr.tables["amplitudes"][3, int(lr.state["obs"][3])] = torch.tensor(row, dtype=torch.complex64)
+    return corrupt
+
+
+def _masked_action(lr):  # state 0 of the chain has no action 2: put all the amplitude there
+    lr.state["obs"][3] = 0
+    lr.tables["amplitudes"][3, 0] = torch.tensor([0, 0, 1], dtype=torch.complex64)
+
+
+#: (name, corruption of learner 3, error name, offending value)
+ONE_LEARNER = {
+    "obs-too-large": ("paper", _set("state", "obs", 3, 99), "ERR_OBS", 99),
+    "obs-negative": ("td:epsilon_greedy", _set("state", "obs", 3, -1), "ERR_OBS", -1),
+    "start_state": ("matched+shrink", lambda lr: lr.hp.start_state.__setitem__(3, 6), "ERR_START_STATE", 6),
+    "episode": ("q:boltzmann", _set("state", "episode", 3, -2), "ERR_EPISODE", -2),
+    "episode_steps": ("paper", _set("state", "episode_steps", 3, -5), "ERR_EPISODE_STEPS", -5),
+    "all-zero-row": ("paper", _amplitudes_at_obs([0, 0, 0]), "ERR_NO_ACTION", -1),
+    "masked-action": ("matched+shrink", _masked_action, "ERR_ACTION_MASKED", 2),
+    "nan-row": ("paper", _amplitudes_at_obs([float("nan"), 1, 0]), "ERR_ZERO_ROW", None),
+}
+
+
+@pytest.mark.parametrize("case", list(ONE_LEARNER))
+def test_kernel_refuses_a_bad_learner_and_runs_the_others(case):
+    """ValueError naming learner 3, the kind and the value; learner 3 stopped before the failing
+    step (its state and tables as they were), the other learners ran."""
+    name, corrupt, error, value = ONE_LEARNER[case]
+    lr, runner, before = _runner(small_chain(), name, corrupt)
+    value = int(before["obs"][3]) if value is None else value  # ERR_ZERO_ROW reports the state
+    with pytest.raises(ValueError, match=rf"stopped learner 3: .*\({error}: value {value}\b"):
+        runner.run(max_steps=10)
+    after, others = {**lr.state, **lr.tables}, [0, 1, 2, 4, 5]
+    for key, t in before.items():
+        if key != "counter":
+            torch.testing.assert_close(after[key][3], t[3], rtol=0, atol=0, equal_nan=True, msg=key)
+    assert any(not torch.equal(after[k][others], before[k][others]) for k in before if k != "counter")
+
+
+def _next_state_out_of_range(lr):
+    lr.mdp.next_state[:, :, :] = 99
+
+
+@pytest.mark.parametrize("name", ["paper", "td:epsilon_greedy"])  # TD reads every successor (lookahead)
+def test_kernel_refuses_a_successor_out_of_range(name):
+    lr, runner, before = _runner(small_chain(), name, _next_state_out_of_range)
+    with pytest.raises(ValueError, match=r"stopped learner 0: a next_state entry is outside \[0, S\) "
+                                         r"\(ERR_NEXT_STATE: value 99 in state \d+\); 5 more learners failed"):
+        runner.run()
+    for key, t in before.items():
+        assert torch.equal({**lr.state, **lr.tables}[key], t), key
+
+
+def test_kernel_refuses_a_transition_without_outcomes():
+    lr, runner, _ = _runner(random_mdp(), "q:epsilon_greedy", lambda lr: lr.mdp.probs.zero_())
+    with pytest.raises(ValueError, match=r"no outcome .* \(ERR_NO_OUTCOME: value -1"):
+        runner.run()
+
+
+def test_kernel_refuses_a_job_of_invalid_sizes():
+    lr, runner, _ = _runner(small_chain(), "paper", lambda lr: None)
+    runner.job.A = native.MAX_ACTIONS + 1
+    with pytest.raises(ValueError, match=r"stopped learner 0: invalid job sizes .*ERR_JOB.*5 more learners failed"):
+        runner.run()
+
+
+def test_native_amplify_refuses_bad_input_naming_the_value():
+    rows = torch.nn.functional.normalize(torch.randn(8, 5, dtype=torch.complex64), dim=-1)
+    action, L = torch.zeros(8, dtype=torch.int64), torch.full((8,), 3)
+    for bad_action, message in ((5, r"action must lie in \[0, 5\), got 5"), (-1, r"got -1")):
+        with pytest.raises(ValueError, match=message):
+            native.amplify(rows, torch.full((8,), bad_action), L)
+    with pytest.raises(ValueError, match="iterations must be >= 0, got -2"):
+        native.amplify(rows, action, torch.tensor([3] * 7 + [-2]))
+    with pytest.raises(ValueError, match="iterations must be >= 0, got -1"):
+        native.amplify(rows, action, -1)
+    with pytest.raises(ValueError, match=r"action of shape \(9,\) does not broadcast to \(8,\)"):
+        native.amplify(rows, torch.zeros(9, dtype=torch.int64), L)
+    with pytest.raises(ValueError, match=r"iterations of shape \(2, 8\) does not broadcast to \(8,\)"):
+        native.amplify(rows, action, torch.zeros(2, 8, dtype=torch.int64))
+    with pytest.raises(TypeError, match="action must be an integer tensor"):
+        native.amplify(rows, action.float(), L)
+    with pytest.raises(ValueError, match="phi1"):
+        native.amplify(rows, action, L, torch.full((8,), 4.0), 1.0)
+    with pytest.raises(ValueError, match="1 <= A <= 64"):
+        native.amplify(torch.zeros(3, 0, dtype=torch.complex64), torch.zeros(3, dtype=torch.int64), 1)
+
+
+@pytest.mark.parametrize("phases,L", [("pi", 3), ("pi", 40), ("general", 3)])  # blocked, closed form, 2x2
+@pytest.mark.parametrize("row", ["zero", "nan"])
+def test_native_amplify_refuses_a_row_of_zero_norm(phases, L, row):
+    """Not NaN rows silently: a ValueError naming the row."""
+    rows = torch.nn.functional.normalize(torch.randn(40, 4, dtype=torch.complex64), dim=-1)
+    rows[21] = 0 if row == "zero" else float("nan")
+    phi = math.pi if phases == "pi" else 1.0
+    with pytest.raises(ValueError, match=r"row \(21,\): an amplitude row has zero or non-finite norm \(ERR_ZERO_ROW\)"):
+        native.amplify(rows, torch.ones(40, dtype=torch.int64), L, phi, phi)
+
+
+@pytest.mark.parametrize("phases", [1, 0])
+def test_kernel_amplify_checks_indices_itself(phases):
+    """qirl_native_amplify refuses an action outside [0, A) or a negative L before writing anything."""
+    import ctypes
+
+    lib = native.library()
+    rows = torch.view_as_real(torch.nn.functional.normalize(torch.randn(4, 3, dtype=torch.complex64), dim=-1))
+    out = torch.zeros_like(rows)
+    phi = torch.ones(4, dtype=torch.float64)
+    for action, L, error, row, value in (([0, 1, 3, 0], [1, 1, 1, 1], "ERR_ACTION", 2, 3),
+                                         ([0, -4, 0, 0], [1, 1, 1, 1], "ERR_ACTION", 1, -4),
+                                         ([0, 1, 2, 0], [1, 1, 1, -7], "ERR_ITERATIONS", 3, -7)):
+        act, it, info = torch.tensor(action), torch.tensor(L), (ctypes.c_int64 * 2)()
+        code = lib.qirl_native_amplify(rows.data_ptr(), out.data_ptr(), act.data_ptr(), it.data_ptr(), 3, phases,
+                                       phi.data_ptr(), phi.data_ptr(), 0, 4, info)
+        assert lib.qirl_native_error_name(code).decode() == error and tuple(info) == (row, value)
+        assert (out == 0).all()
+
+
+def _forked_child(queue):
+    queue.put(_fork_run())
+
+
+def _fork_run():
+    mdp = load_markov58()
+    hp = Hyperparameters.grid(eta=[0.03, 0.09], start_state=[1, 15, 19, 24], seed=range(8))  # 64 learners
+    result = TabularLearner(mdp, make_qirl("paper"), hp, 4, 200, backend="native").run()
+    return result.steps.tolist(), result.returns.tolist()
+
+
+def test_forked_child_runs_native_learners():
+    """After the parent started the thread pool (64 learners, 2 threads), a child made by fork runs
+    native learners (the inherited pool has no workers: it used to hang) and gets the parent's result."""
+    import multiprocessing
+    import queue as queue_module
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        expected = _fork_run()
+        assert native._pool is not None  # the pool the children inherit
+        ctx = multiprocessing.get_context("fork")
+        for attempt in range(4):
+            results = ctx.Queue()
+            child = ctx.Process(target=_forked_child, args=(results,))
+            child.start()
+            try:
+                got = results.get(timeout=30)
+            except queue_module.Empty:
+                got = None
+            child.join(timeout=10)
+            if child.is_alive():
+                child.kill()
+                child.join()
+            assert got is not None, f"fork {attempt}: the child hung"
+            assert child.exitcode == 0 and got == expected, attempt
+    finally:
+        torch.set_num_threads(threads)
