@@ -547,15 +547,22 @@ int64_t qirl_native_run(const Job *job, int64_t lo, int64_t hi) {
    per-row float64 work (g, b, the Grover recurrence) runs in SIMD lanes (#pragma omp simd, compiled
    with -fopenmp-simd: no OpenMP runtime). Rows with L > GROVER_RECURRENCE_MAX go through amplify_row.
    The arithmetic per row is amplify_row's (same operations, same order), so the results are equal.
-   Returns the first row of zero or non-finite norm (ERR_ZERO_ROW), or -1. */
+   Each block's actions and iterations are checked before the block is computed. Returns 0, or an ERR_ code
+   with the row in info[0] and the offending value in info[1]. */
 #define AMP_BLOCK 16
 static inline __attribute__((always_inline)) int64_t amplify_grover_rows(const float *rows, float *out,
                                                                          const int64_t *action, const int64_t *iters,
-                                                                         const int64_t A, int64_t lo, int64_t hi) {
+                                                                         const int64_t A, int64_t lo, int64_t hi,
+                                                                         int64_t *info) {
     for (int64_t r0 = lo; r0 < hi; r0 += AMP_BLOCK) {
         int64_t n = hi - r0 < AMP_BLOCK ? hi - r0 : AMP_BLOCK, maxL = 0, nrest = 0, rest[AMP_BLOCK], L[AMP_BLOCK];
         float total[AMP_BLOCK], g_raw[AMP_BLOCK], norms[AMP_BLOCK];
         double g[AMP_BLOCK], b[AMP_BLOCK], x[AMP_BLOCK], y[AMP_BLOCK];
+        for (int64_t i = 0; i < n; i++) {
+            int64_t r = r0 + i;
+            if (UNLIKELY(OUTSIDE(action[r], A))) return info[0] = r, info[1] = action[r], ERR_ACTION;
+            if (UNLIKELY(iters[r] < 0)) return info[0] = r, info[1] = iters[r], ERR_ITERATIONS;
+        }
 #pragma omp simd
         for (int64_t i = 0; i < n; i++) {
             const float *row = rows + (r0 + i) * A * 2;
@@ -603,9 +610,8 @@ static inline __attribute__((always_inline)) int64_t amplify_grover_rows(const f
                 dst[2 * a] = re * inv, dst[2 * a + 1] = im * inv;
             }
         }
-        for (int64_t i = 0; i < n; i++)
-            if (UNLIKELY(iters[r0 + i] <= GROVER_RECURRENCE_MAX && !(norms[i] > 0.0f && norms[i] <= FLT_MAX)))
-                return r0 + i;
+        for (int64_t i = 0; i < n; i++) /* a row of zero or non-finite norm (L > 16: before the update) */
+            if (!(norms[i] > 0.0f && norms[i] <= FLT_MAX)) return info[0] = r0 + i, info[1] = 0, ERR_ZERO_ROW;
         for (int64_t j = 0; j < nrest; j++) { /* large L: the closed form, row by row */
             int64_t r = rest[j];
             float power[MAX_ACTIONS], *dst = out + r * A * 2;
@@ -613,45 +619,42 @@ static inline __attribute__((always_inline)) int64_t amplify_grover_rows(const f
                 dst[2 * a] = rows[r * A * 2 + 2 * a], dst[2 * a + 1] = rows[r * A * 2 + 2 * a + 1];
                 power[a] = dst[2 * a] * dst[2 * a] + dst[2 * a + 1] * dst[2 * a + 1];
             }
-            if (UNLIKELY(amplify_row(dst, power, A, action[r], iters[r], 1, 0.0, 0.0))) return r;
+            if (UNLIKELY(amplify_row(dst, power, A, action[r], iters[r], 1, 0.0, 0.0)))
+                return info[0] = r, info[1] = 0, ERR_ZERO_ROW;
         }
     }
-    return -1;
+    return NATIVE_OK;
 }
 
 /* operator._amplify on rows [lo, hi) of a batch: rows/out [N, A, 2] float32 (out may be rows),
    action/iterations [N] int64, phi1/phi2 [N] float64 (unused when phases_pi). Returns 0, or an ERR_ code
    with the row in info[0] and the offending value in info[1]: ERR_JOB (A outside [1, 64]), ERR_ACTION
-   (outside [0, A)), ERR_ITERATIONS (< 0), all checked before any row is written; ERR_ZERO_ROW (a row
-   of zero or non-finite norm; out's rows from it on are unspecified). */
+   (outside [0, A)), ERR_ITERATIONS (< 0), ERR_ZERO_ROW (a row of zero or non-finite norm); a row is
+   checked before it is read, and on an error out's rows are unspecified. */
 int64_t qirl_native_amplify(const float *rows, float *out, const int64_t *action, const int64_t *iters, int64_t A,
                             int64_t phases_pi, const double *phi1, const double *phi2, int64_t lo, int64_t hi,
                             int64_t *info) {
     if (A < 1 || A > MAX_ACTIONS) return info[0] = lo, info[1] = A, ERR_JOB;
+    if (phases_pi) { /* the common action counts as constants, so the inner loops unroll */
+        switch (A) {
+        case 2: return amplify_grover_rows(rows, out, action, iters, 2, lo, hi, info);
+        case 4: return amplify_grover_rows(rows, out, action, iters, 4, lo, hi, info);
+        case 8: return amplify_grover_rows(rows, out, action, iters, 8, lo, hi, info);
+        default: return amplify_grover_rows(rows, out, action, iters, A, lo, hi, info);
+        }
+    }
+    float power[MAX_ACTIONS];
     for (int64_t r = lo; r < hi; r++) {
         if (UNLIKELY(OUTSIDE(action[r], A))) return info[0] = r, info[1] = action[r], ERR_ACTION;
         if (UNLIKELY(iters[r] < 0)) return info[0] = r, info[1] = iters[r], ERR_ITERATIONS;
-    }
-    int64_t bad = -1;
-    if (phases_pi) { /* the common action counts as constants, so the inner loops unroll */
-        switch (A) {
-        case 2: bad = amplify_grover_rows(rows, out, action, iters, 2, lo, hi); break;
-        case 4: bad = amplify_grover_rows(rows, out, action, iters, 4, lo, hi); break;
-        case 8: bad = amplify_grover_rows(rows, out, action, iters, 8, lo, hi); break;
-        default: bad = amplify_grover_rows(rows, out, action, iters, A, lo, hi); break;
+        const float *src = rows + r * A * 2;
+        float *dst = out + r * A * 2;
+        for (int64_t a = 0; a < A; a++) {
+            dst[2 * a] = src[2 * a], dst[2 * a + 1] = src[2 * a + 1];
+            power[a] = src[2 * a] * src[2 * a] + src[2 * a + 1] * src[2 * a + 1];
         }
-    } else {
-        float power[MAX_ACTIONS];
-        for (int64_t r = lo; r < hi && bad < 0; r++) {
-            const float *src = rows + r * A * 2;
-            float *dst = out + r * A * 2;
-            for (int64_t a = 0; a < A; a++) {
-                dst[2 * a] = src[2 * a], dst[2 * a + 1] = src[2 * a + 1];
-                power[a] = src[2 * a] * src[2 * a] + src[2 * a + 1] * src[2 * a + 1];
-            }
-            if (amplify_row(dst, power, A, action[r], iters[r], 0, phi1[r], phi2[r])) bad = r;
-        }
+        if (UNLIKELY(amplify_row(dst, power, A, action[r], iters[r], 0, phi1[r], phi2[r])))
+            return info[0] = r, info[1] = 0, ERR_ZERO_ROW;
     }
-    if (bad >= 0) return info[0] = bad, info[1] = 0, ERR_ZERO_ROW;
     return NATIVE_OK;
 }
