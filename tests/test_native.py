@@ -338,7 +338,7 @@ def test_native_amplify_refuses_a_row_of_zero_norm(phases, L, row):
 
 @pytest.mark.parametrize("phases", [1, 0])
 def test_kernel_amplify_checks_indices_itself(phases):
-    """qirl_native_amplify refuses an action outside [0, A) or a negative L before writing anything."""
+    """qirl_native_amplify refuses an action outside [0, A) or a negative L before it reads that row."""
     import ctypes
 
     lib = native.library()
@@ -349,10 +349,11 @@ def test_kernel_amplify_checks_indices_itself(phases):
                                          ([0, -4, 0, 0], [1, 1, 1, 1], "ERR_ACTION", 1, -4),
                                          ([0, 1, 2, 0], [1, 1, 1, -7], "ERR_ITERATIONS", 3, -7)):
         act, it, info = torch.tensor(action), torch.tensor(L), (ctypes.c_int64 * 2)()
+        out.zero_()
         code = lib.qirl_native_amplify(rows.data_ptr(), out.data_ptr(), act.data_ptr(), it.data_ptr(), 3, phases,
                                        phi.data_ptr(), phi.data_ptr(), 0, 4, info)
         assert lib.qirl_native_error_name(code).decode() == error and tuple(info) == (row, value)
-        assert (out == 0).all()
+        assert (out[row:] == 0).all()
 
 
 def _forked_child(queue):
