@@ -429,6 +429,17 @@ def _c(t: torch.Tensor, dtype) -> torch.Tensor:
     return t.to(dtype).contiguous()
 
 
+def _check_buffer(t, name: str, dtype, shape: tuple) -> torch.Tensor:
+    """A tensor the kernel reads or writes in place: its dtype, shape (the kernel trusts the sizes
+    of its buffers), the CPU and contiguity."""
+    if not isinstance(t, torch.Tensor) or t.dtype != dtype or tuple(t.shape) != shape or t.device.type != "cpu":
+        got = f"{t.dtype} {tuple(t.shape)} on {t.device}" if isinstance(t, torch.Tensor) else type(t).__name__
+        raise ValueError(f"{name} must be {dtype} {shape} on the CPU for the native backend, got {got}")
+    if not t.is_contiguous():
+        raise ValueError(f"{name} must be contiguous for the native backend")
+    return t
+
+
 class NativeRunner:
     """Runs a :class:`~qirl_torch.learner.TabularLearner`'s learners with the C kernel.
 
@@ -448,10 +459,12 @@ class NativeRunner:
         job.E, job.max_episode_steps = learner.num_episodes, learner.max_episode_steps
         # the baselines select over their own action sets (QLearning's mask, TDControl's model)
         select_mask = alg.action_mask if isinstance(alg, QLearning) else mdp.action_mask
-        for name, t, dtype in (("next_state", mdp.next_state, torch.int64), ("probs", mdp.probs, torch.float32),
-                               ("reward", mdp.reward, torch.float32), ("action_mask", select_mask, torch.uint8),
-                               ("terminal", mdp.terminal, torch.uint8), ("goal", learner.goal_states, torch.uint8)):
-            setattr(job, name, self._ptr(_c(t, dtype)))
+        S, A, K = mdp.num_states, mdp.num_actions, mdp.num_outcomes
+        for name, t, dtype, shape in (
+                ("next_state", mdp.next_state, torch.int64, (S, A, K)), ("probs", mdp.probs, torch.float32, (S, A, K)),
+                ("reward", mdp.reward, torch.float32, (S, A, K)), ("action_mask", select_mask, torch.uint8, (S, A)),
+                ("terminal", mdp.terminal, torch.uint8, (S,)), ("goal", learner.goal_states, torch.uint8, (S,))):
+            setattr(job, name, self._ptr(_check_buffer(_c(t, dtype), f"mdp.{name}", dtype, shape)))
         if is_matched(alg):
             job.algorithm = _ALG["matched"]
             ts = alg.target_schedule
@@ -472,12 +485,15 @@ class NativeRunner:
             job.selection = 0 if alg.selection == "epsilon_greedy" else 1
         job.has_stop = int(learner.stop_tolerance is not None)
         job.stop_tolerance = float(learner.stop_tolerance or 0.0)
+        B = hp.batch_size
         for name in ("eta", "gamma", "k", "phi1", "phi2", "epsilon", "temperature"):
-            setattr(job, name, self._ptr(_c(getattr(hp, name), torch.float64)))
-        job.start_state = self._ptr(_c(hp.start_state, torch.int64))
+            setattr(job, name, self._ptr(_check_buffer(_c(getattr(hp, name), torch.float64), f"hp.{name}",
+                                                       torch.float64, (B,))))
+        job.start_state = self._ptr(_check_buffer(_c(hp.start_state, torch.int64), "hp.start_state", torch.int64, (B,)))
         for name, stream in (("key_action", rng.STREAM_ACTION), ("key_transition", rng.STREAM_TRANSITION),
                              ("key_explore", rng.STREAM_EXPLORE), ("key_explore_action", rng.STREAM_EXPLORE_ACTION)):
-            setattr(job, name, self._ptr(_c(learner.keys[stream], torch.int64)))
+            setattr(job, name, self._ptr(_check_buffer(_c(learner.keys[stream], torch.int64), f"the {name} keys",
+                                                       torch.int64, (B,))))
         self.job = job
         self._fixed = list(self._keep)
 
@@ -487,25 +503,31 @@ class NativeRunner:
 
     def _bind_state(self) -> None:
         """Point the job at the learner's current tables and state (they may have been replaced,
-        e.g. by ``load_state_dict``); all are used in place, so they must be contiguous."""
+        e.g. by ``load_state_dict``); all are used in place, so each must have the dtype and shape
+        the kernel assumes and be contiguous (``ValueError`` otherwise)."""
         lr, job = self.learner, self.job
         self._keep = list(self._fixed)
         tables, st = lr.tables, lr.state
+        B, E, S, A = lr.hp.batch_size, lr.num_episodes, lr.mdp.num_states, lr.mdp.num_actions
+        needs = {_ALG["qirl"]: ("amplitudes", "values"), _ALG["matched"]: ("amplitudes", "values"),
+                 _ALG["td"]: ("values",), _ALG["q"]: ("q",)}[job.algorithm]
+        layout = {"amplitudes": (torch.complex64, (B, S, A)), "values": (torch.float32, (B, S)),
+                  "q": (torch.float32, (B, S, A))}
         for name in ("amplitudes", "values", "q"):
-            t = tables.get(name)
-            if t is not None and not t.is_contiguous():
-                raise ValueError(f"table {name!r} must be contiguous for the native backend")
-        job.amp = self._ptr(torch.view_as_real(tables["amplitudes"])) if "amplitudes" in tables else None
-        job.values = self._ptr(tables["values"]) if "values" in tables else None
-        job.q = self._ptr(tables["q"]) if "q" in tables else None
-        for name, key in (("obs", "obs"), ("episode", "episode"), ("episode_steps", "episode_steps"),
-                          ("converged_episode", "converged_episode"), ("episode_return", "episode_return"),
-                          ("episode_max_dv", "episode_max_dv"), ("finished", "finished"), ("rec_steps", "steps"),
-                          ("rec_returns", "returns"), ("rec_success", "success")):
-            t = st[key]
-            if not t.is_contiguous():
-                raise ValueError(f"learner state {key!r} must be contiguous for the native backend")
-            setattr(job, name, self._ptr(t))
+            if name in needs and name not in tables:
+                raise ValueError(f"the native backend needs the table {name!r}")
+            t = _check_buffer(tables[name], f"table {name!r}", *layout[name]) if name in needs else None
+            setattr(job, {"amplitudes": "amp"}.get(name, name),
+                    None if t is None else self._ptr(torch.view_as_real(t) if name == "amplitudes" else t))
+        for name, key, dtype, shape in (
+                ("obs", "obs", torch.int64, (B,)), ("episode", "episode", torch.int64, (B,)),
+                ("episode_steps", "episode_steps", torch.int64, (B,)),
+                ("converged_episode", "converged_episode", torch.int64, (B,)),
+                ("episode_return", "episode_return", torch.float32, (B,)),
+                ("episode_max_dv", "episode_max_dv", torch.float32, (B,)), ("finished", "finished", torch.bool, (B,)),
+                ("rec_steps", "steps", torch.int64, (B, E)), ("rec_returns", "returns", torch.float32, (B, E)),
+                ("rec_success", "success", torch.bool, (B, E))):
+            setattr(job, name, self._ptr(_check_buffer(st[key], f"learner state {key!r}", dtype, shape)))
 
     def run(self, max_steps: int | None = None) -> int:
         """Raises ``ValueError`` naming the learner, the kind of fault and the value when the kernel
