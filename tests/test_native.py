@@ -395,3 +395,17 @@ def test_forked_child_runs_native_learners():
             assert child.exitcode == 0 and got == expected, attempt
     finally:
         torch.set_num_threads(threads)
+
+
+@pytest.mark.parametrize("group,key,bad,message", [
+    ("tables", "values", torch.zeros(6, 2), r"table 'values' must be torch.float32 \(6, 6\) .* got torch.float32 \(6, 2\)"),
+    ("tables", "amplitudes", torch.zeros(6, 6, 3, dtype=torch.complex128), r"table 'amplitudes' must be torch.complex64"),
+    ("state", "obs", torch.zeros(5, dtype=torch.int64), r"learner state 'obs' must be torch.int64 \(6,\)"),
+    ("state", "steps", torch.zeros(6, 4, dtype=torch.int32), r"learner state 'steps' must be torch.int64 \(6, 4\)"),
+])
+def test_native_runner_refuses_buffers_of_another_shape_or_dtype(group, key, bad, message):
+    """The kernel trusts its buffers' sizes, so NativeRunner checks each one it binds."""
+    lr, runner, _ = _runner(small_chain(), "paper", lambda lr: None)
+    getattr(lr, group)[key] = bad  # after the runner was made, as load_state_dict may
+    with pytest.raises(ValueError, match=message):
+        runner.run()
