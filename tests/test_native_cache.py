@@ -181,7 +181,7 @@ def test_stale_build_files_are_removed(cache):
     """A build file of ours older than STALE_BUILD_SECONDS (a killed build) goes; a fresh one (a
     concurrent build) and other files stay."""
     cache.mkdir(mode=0o700)
-    stale, fresh, other = (cache / f"{native.BUILD_PREFIX}{n}.so" for n in ("stale", "fresh", "x"))
+    stale, fresh = (cache / f"{native.BUILD_PREFIX}{n}.so" for n in ("stale", "fresh"))
     other = cache / "notes.txt"
     for p in (stale, fresh, other):
         p.write_bytes(b"partial")
