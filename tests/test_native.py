@@ -1,5 +1,6 @@
 """The native backend (qirl_torch.native: whole learners in C) against the readable path."""
 
+import dataclasses
 import math
 
 import pytest
@@ -198,8 +199,11 @@ def test_baselines_use_their_own_action_sets():
     a = TabularLearner(mdp, QLearning(mask), hp, 15, 20, backend="readable").run()
     b = TabularLearner(mdp, QLearning(mask), hp, 15, 20, backend="native").run()
     assert_same_run(a, b, exact=False)
+    model = dataclasses.replace(small_chain(), reward=small_chain().reward * 2)  # same shape, another MDP
     with pytest.raises(ValueError, match="native"):
-        TabularLearner(mdp, TDControl(small_chain(7)), Hyperparameters.create(2), 3, backend="native")
+        TabularLearner(mdp, TDControl(model), Hyperparameters.create(2), 3, backend="native")
+    with pytest.raises(ValueError, match=r"TDControl's model has \(7, 3\)"):  # a model of another size: never run
+        TabularLearner(mdp, TDControl(small_chain(7)), Hyperparameters.create(2), 3, backend="readable")
 
 
 def test_unbuildable_kernel_falls_back_to_fused_with_a_warning(monkeypatch, tmp_path):
