@@ -30,15 +30,15 @@ from qirl_envs.tabular import step as _mdp_step
 from qirl_envs.tabular import validate_mdp
 
 from . import rng
-from . import native
+from .backends import native
 from .checkpoint_io import CheckpointError, read_checkpoint, require, write_checkpoint
-from .fast import FusedStep, compile_available, supports
-from .fast import BACKENDS as _BATCHED_BACKENDS
+from .backends.fused import FusedStep, compile_available, supports
+from .backends.fused import BACKENDS as _BATCHED_BACKENDS
 from .hyperparameters import Hyperparameters
 from .validation import (action_set, check_algorithm, check_count, check_finite_result, check_hparams, check_learner,
                          check_reachable_actions, specs)
 
-#: ``backend=`` values: the batched ones of :mod:`qirl_torch.fast` and the learner-major C kernel.
+#: ``backend=`` values: the batched ones of :mod:`qirl_torch.backends.fused` and the learner-major C kernel.
 BACKENDS = _BATCHED_BACKENDS + ("native",)
 
 #: Host synchronisations are needed only to know when every learner is done; the loop checks at
@@ -61,7 +61,7 @@ COMPILE_MIN_BATCH = 256
 
 def choose_backend(algorithm, batch_size: int, device, num_episodes: int = 1, native_ok: bool = False) -> str:
     """The ``"auto"`` backend: ``"native"`` where ``native_ok`` (the C kernel supports the learner
-    and builds here, :func:`qirl_torch.native.supports_learner`: CPU, default dtypes), at any size,
+    and builds here, :func:`qirl_torch.backends.native.supports_learner`: CPU, default dtypes), at any size,
     since it has no compilation to amortise; otherwise ``"compiled"`` for runs of at least
     ``COMPILE_MIN_WORK`` learner-episodes from ``COMPILE_MIN_BATCH`` learners up when
     ``torch.compile`` works (it pays for its compilation only then), else ``"fused"``, the
@@ -104,9 +104,9 @@ class TabularLearner:
         stop_tolerance: e of the stopping rule, or None to always run ``num_episodes``.
         value_dtype: dtype of V (and Q) tables.
         backend: how :meth:`run` steps: ``"readable"`` (:meth:`step`, the reference), ``"fused"``
-            (:class:`qirl_torch.fast.FusedStep`, the same arithmetic in fewer, in-place ops),
+            (:class:`qirl_torch.backends.fused.FusedStep`, the same arithmetic in fewer, in-place ops),
             ``"compiled"`` (the fused step under ``torch.compile``; falls back to ``"fused"`` when
-            compilation is unavailable), ``"native"`` (:mod:`qirl_torch.native`: each learner's
+            compilation is unavailable), ``"native"`` (:mod:`qirl_torch.backends.native`: each learner's
             whole run in C, learner after learner, on a thread pool; CPU, default dtypes; to float
             rounding per step, like "compiled"; ValueError for a learner it does not support) or
             ``"auto"`` (see :func:`choose_backend`). Algorithms the fused step does not know always
@@ -170,7 +170,7 @@ class TabularLearner:
         if backend == "native":
             if not native.supports_learner(self):
                 raise ValueError(f"backend='native' does not support {self.algorithm!r} with these tables/MDP "
-                                 "(see qirl_torch.native.supports_learner); use 'fused' or 'auto'")
+                                 "(see qirl_torch.backends.native.supports_learner); use 'fused' or 'auto'")
             if not native.available():
                 warnings.warn("the native backend cannot be built here (no C compiler?); running 'fused'", RuntimeWarning)
                 return "fused"
@@ -276,7 +276,7 @@ class TabularLearner:
         return self.result()
 
     def _run_native(self, max_steps, checkpoint_path, checkpoint_every) -> LearnerResult:
-        """:meth:`run` with the C kernel (:mod:`qirl_torch.native`): each learner runs its own steps,
+        """:meth:`run` with the C kernel (:mod:`qirl_torch.backends.native`): each learner runs its own steps,
         in segments of ``checkpoint_every`` steps when checkpointing. The counter ends where the
         lockstep loop would end it (it checks for the end every :data:`DONE_CHECK_EVERY` steps)."""
         if self._native is None:

@@ -236,7 +236,7 @@ def test_job_layout_is_checked_field_by_field(cache, monkeypatch, layout):
     monkeypatch.setattr(native, "_Job", job)
     with pytest.warns(RuntimeWarning, match=message):
         assert not native.available()
-    assert "native_kernel.c's Job does not match qirl_torch.native._Job" in native.unavailable_reason()
+    assert "native_kernel.c's Job does not match qirl_torch.backends.native._Job" in native.unavailable_reason()
 
 
 def test_layout_exports_match_the_struct():

@@ -19,7 +19,7 @@
  *
  * Entry points: qirl_native_run(job, lo, hi) runs learners [lo, hi) of the batch described by job;
  * qirl_native_amplify(...) is operator._amplify on a batch of rows. The Python side
- * (qirl_torch/native.py) builds the arguments from tensors and calls them from a thread pool on
+ * (qirl_torch/backends/native.py) builds the arguments from tensors and calls them from a thread pool on
  * chunks of learners or rows.
  */
 
@@ -41,7 +41,7 @@ enum { TARGET_UP = 0, TARGET_SIGNED = 1 };
 
 /* The Job struct, defined once: JOB_FIELDS(F, ARR) lists every field in order as F(type, name) or
  * ARR(type, name, length). It declares the struct and produces the exported field names, offsets
- * and sizes, which qirl_torch/native.py compares with its ctypes mirror (_Job) field by field at load. */
+ * and sizes, which qirl_torch/backends/native.py compares with its ctypes mirror (_Job) field by field at load. */
 #define JOB_FIELDS(F, ARR)                                                                                   \
     /* sizes */                                                                                              \
     F(int64_t, S) F(int64_t, A) F(int64_t, K) F(int64_t, E) F(int64_t, max_episode_steps)                    \
