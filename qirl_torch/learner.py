@@ -182,15 +182,16 @@ class TabularLearner:
     def counter(self) -> int:
         return int(self.state["counter"])
 
-    def validate(self) -> None:
+    def validate(self, table_values: bool = True) -> None:
         """Check everything a backend will read (:func:`qirl_torch.validation.check_learner`):
-        hyperparameters, tables and state. :meth:`run` calls it once per call, :meth:`step` every time."""
-        check_learner(self)
+        hyperparameters, tables and state. :meth:`run` calls it once per call."""
+        check_learner(self, table_values=table_values)
 
     def step(self) -> dict:
-        """One transition of every active learner (checked, readable); returns the algorithm's
-        update info (``[B]`` each)."""
-        self.validate()
+        """One transition of every active learner (readable); returns the algorithm's update info
+        (``[B]`` each). Checks the hyperparameters, the state's indices and the tables' layout
+        every call (O(B)); the tables' values and the records are checked by :meth:`run`."""
+        self.validate(table_values=False)
         return self._step()
 
     def _step(self) -> dict:

@@ -184,10 +184,13 @@ def _check_finite(x: torch.Tensor, name: str) -> None:
         raise ValueError(f"{name} contains a non-finite value {x[idx].item()} at index {idx}")
 
 
-def check_tables(tables: dict, template: dict, mask: torch.Tensor, where: str = "tables") -> None:
-    """Tables as the algorithm made them (``template``: ``specs`` of its ``init_tables``), finite,
-    amplitudes exactly zero on actions outside ``mask`` ``[S, A]`` and normalised on rows with an action."""
+def check_tables(tables: dict, template: dict, mask: torch.Tensor, where: str = "tables", values: bool = True) -> None:
+    """Tables as the algorithm made them (``template``: ``specs`` of its ``init_tables``) and, with
+    ``values``, finite, amplitudes exactly zero on actions outside ``mask`` ``[S, A]`` and
+    normalised on rows with an action (one pass over the tables)."""
     _check_layout(tables, template, where)
+    if not values:
+        return
     for key, t in tables.items():
         _check_finite(t, f"{where}[{key!r}]")
     amp = tables.get("amplitudes")
@@ -224,10 +227,11 @@ def _check_interval(x: torch.Tensor, name: str, lo, hi) -> None:
 
 
 def check_learner_state(state: dict, template: dict, *, num_states: int, num_episodes: int, max_episode_steps: int,
-                        terminal: torch.Tensor, where: str = "state") -> None:
+                        terminal: torch.Tensor, where: str = "state", records: bool = True) -> None:
     """A :class:`~qirl_torch.learner.TabularLearner`'s ``state`` (or an
     :class:`~qirl_torch.env_runner.EnvRunner`'s, which has no ``obs``): layout as ``template``,
-    every index in range and every counter within its bounds."""
+    every index in range and every counter within its bounds; the ``[B, E]`` records too with
+    ``records`` (a pass over B x E entries)."""
     _check_layout(state, template, where)
     E = num_episodes
     if "obs" in state:
@@ -238,12 +242,13 @@ def check_learner_state(state: dict, template: dict, *, num_states: int, num_epi
             raise ValueError(f"{where}['obs'] of learner {b} is the terminal state {int(obs[b])}: nothing steps from it")
     _check_interval(state["episode"], f"{where}['episode']", 0, E)
     _check_interval(state["episode_steps"], f"{where}['episode_steps']", 0, max_episode_steps - 1)
-    _check_interval(state["steps"], f"{where}['steps']", 0, max_episode_steps)
+    if records:
+        _check_interval(state["steps"], f"{where}['steps']", 0, max_episode_steps)
     if "converged_episode" in state:
         _check_interval(state["converged_episode"], f"{where}['converged_episode']", -1, E - 1)
     if "episode_max_dv" in state:
         _check_interval(state["episode_max_dv"], f"{where}['episode_max_dv']", 0.0, float("inf"))
-    for key in ("episode_return", "returns"):
+    for key in ("episode_return", "returns") if records else ("episode_return",):
         nan = torch.isnan(state[key])
         if nan.any():
             raise ValueError(f"{where}[{key!r}] contains nan at index {_first(nan)}")
@@ -254,16 +259,21 @@ def check_learner_state(state: dict, template: dict, *, num_states: int, num_epi
         raise ValueError(f"{where}['finished'] of learner {b} is False although it has done all {E} episodes")
 
 
-def check_learner(learner, tables: dict | None = None, state: dict | None = None, where: str = "learner") -> None:
+def check_learner(learner, tables: dict | None = None, state: dict | None = None, where: str = "learner",
+                  table_values: bool = True) -> None:
     """Everything a backend of ``learner`` reads: its hyperparameters, ``tables`` and ``state``
-    (default the learner's own; a loader passes the copies it is about to assign)."""
+    (default the learner's own; a loader passes the copies it is about to assign). Without
+    ``table_values`` the tables' layout is checked but not their values, nor the ``[B, E]``
+    records (the per-step check of the readable :meth:`~qirl_torch.learner.TabularLearner.step`:
+    O(B); nothing is indexed with those values)."""
     mdp = learner.mdp
     check_hparams(learner.hp, mdp)
     check_tables(learner.tables if tables is None else tables, learner._table_specs,
-                 action_set(learner.algorithm, mdp), f"{where}.tables")
+                 action_set(learner.algorithm, mdp), f"{where}.tables", values=table_values)
     check_learner_state(learner.state if state is None else state, learner._state_specs,
                         num_states=mdp.num_states, num_episodes=learner.num_episodes,
-                        max_episode_steps=learner.max_episode_steps, terminal=mdp.terminal, where=f"{where}.state")
+                        max_episode_steps=learner.max_episode_steps, terminal=mdp.terminal, where=f"{where}.state",
+                        records=table_values)
 
 
 def check_finite_result(tables: dict, where: str = "tables") -> None:
