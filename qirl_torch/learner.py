@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 import warnings
+import weakref
 from dataclasses import dataclass
 
 import torch
@@ -161,6 +162,7 @@ class TabularLearner:
         }
         # what run() checks the (replaceable) tables and state against
         self._table_specs, self._state_specs = specs(self.tables), specs(self.state)
+        self._checked_tables = None  # (weakref, version) per table at its last full check
         self.backend = self._resolve_backend(backend)
 
     def _resolve_backend(self, backend: str) -> str:
@@ -184,13 +186,26 @@ class TabularLearner:
 
     def validate(self, table_values: bool = True) -> None:
         """Check everything a backend will read (:func:`qirl_torch.validation.check_learner`):
-        hyperparameters, tables and state. :meth:`run` calls it once per call."""
-        check_learner(self, table_values=table_values)
+        hyperparameters, tables and state. :meth:`run` calls it once per call. The pass over the
+        tables' values is skipped for tables that are the same tensors, unmodified (PyTorch's
+        version counter), since the end of the last run or check: a run in segments pays it once."""
+        fresh = table_values and not self._tables_unchanged()
+        check_learner(self, table_values=fresh)
+        if fresh:
+            self._mark_tables_checked()
+
+    def _tables_unchanged(self) -> bool:
+        marks = self._checked_tables
+        return marks is not None and set(marks) == set(self.tables) and all(
+            marks[k][0]() is t and marks[k][1] == t._version for k, t in self.tables.items())
+
+    def _mark_tables_checked(self) -> None:
+        self._checked_tables = {k: (weakref.ref(t), t._version) for k, t in self.tables.items()}
 
     def step(self) -> dict:
         """One transition of every active learner (readable); returns the algorithm's update info
         (``[B]`` each). Checks the hyperparameters, the state's indices and the tables' layout
-        every call (O(B)); the tables' values and the records are checked by :meth:`run`."""
+        every call (O(B)); the tables' values are checked by :meth:`run`."""
         self.validate(table_values=False)
         return self._step()
 
@@ -256,6 +271,7 @@ class TabularLearner:
         else:
             result = self._run_batched(max_steps, checkpoint_path, checkpoint_every)
         check_finite_result(self.tables, "learner.tables")
+        self._mark_tables_checked()  # the backends keep rows normalised and zero off A(s)
         return result
 
     def _run_batched(self, max_steps, checkpoint_path, checkpoint_every) -> LearnerResult:

@@ -177,9 +177,16 @@ def _first(mask: torch.Tensor) -> tuple:
     return tuple(int(i) for i in mask.nonzero()[0])
 
 
+def _all_finite(x: torch.Tensor) -> bool:
+    """One pass and one host sync (complex: both parts)."""
+    return bool(torch.isfinite(torch.view_as_real(x) if x.is_complex() else x).all())
+
+
 def _check_finite(x: torch.Tensor, name: str) -> None:
-    bad = ~torch.isfinite(x)
-    if bad.any():
+    if x.is_floating_point() or x.is_complex():
+        if _all_finite(x):
+            return
+        bad = ~torch.isfinite(x)
         idx = _first(bad)
         raise ValueError(f"{name} contains a non-finite value {x[idx].item()} at index {idx}")
 
@@ -200,17 +207,19 @@ def check_tables(tables: dict, template: dict, mask: torch.Tensor, where: str = 
 
 def check_amplitude_values(amp: torch.Tensor, mask: torch.Tensor, name: str = "amplitudes") -> None:
     """Complex amplitudes ``[..., S, A]``: finite, exactly zero outside ``mask`` ``[S, A]``, rows
-    with a valid action normalised within :data:`qirl_torch._checks.NORM_TOLERANCE`."""
-    _check_finite(amp, name)
-    power = amp.abs().square()
-    off = (power > 0) & ~mask
-    if off.any():
-        idx = _first(off)
+    with a valid action normalised within :data:`qirl_torch._checks.NORM_TOLERANCE`. A few passes
+    over the real view and three host syncs; the messages are built only on failure."""
+    power = torch.view_as_real(amp).square().sum(-1)  # |alpha|^2, real [..., S, A]
+    if not bool(torch.isfinite(power).all()):
+        _check_finite(amp, name)  # raises, naming the entry (unless a finite entry overflowed the square)
+    if bool(power.masked_fill(mask, 0).any()):
+        idx = _first((power > 0) & ~mask)
         raise ValueError(f"{name} must be 0 on actions outside A(s); index {idx} has |alpha|^2 = {power[idx].item():.6g}")
-    norms = power.sum(-1, dtype=torch.float64)
-    err = torch.where(mask.any(-1), (norms - 1).abs(), 0.0)
     tol = NORM_TOLERANCE[amp.dtype]
-    if err.numel() and err.max() > tol:
+    err = (power.sum(-1) - 1).abs().masked_fill(~mask.any(-1), 0)
+    if err.numel() and not bool(err.max() <= tol):
+        norms = power.sum(-1, dtype=torch.float64)
+        err = torch.where(mask.any(-1), (norms - 1).abs(), 0.0).nan_to_num(float("inf"))
         idx = tuple(int(i) for i in torch.unravel_index(err.argmax(), err.shape))
         raise ValueError(f"{name} rows must be normalised (sum |alpha|^2 = 1 within {tol}); row {idx} "
                          f"has sum |alpha|^2 = {norms[idx].item():.8g}")
@@ -263,9 +272,9 @@ def check_learner(learner, tables: dict | None = None, state: dict | None = None
                   table_values: bool = True) -> None:
     """Everything a backend of ``learner`` reads: its hyperparameters, ``tables`` and ``state``
     (default the learner's own; a loader passes the copies it is about to assign). Without
-    ``table_values`` the tables' layout is checked but not their values, nor the ``[B, E]``
-    records (the per-step check of the readable :meth:`~qirl_torch.learner.TabularLearner.step`:
-    O(B); nothing is indexed with those values)."""
+    ``table_values`` the tables' layout is checked but not their values (the per-step check of the
+    readable :meth:`~qirl_torch.learner.TabularLearner.step`: O(B)). The ``[B, E]`` records, which
+    no backend indexes with (they are outputs), are checked only in a loader's copies."""
     mdp = learner.mdp
     check_hparams(learner.hp, mdp)
     check_tables(learner.tables if tables is None else tables, learner._table_specs,
@@ -273,15 +282,14 @@ def check_learner(learner, tables: dict | None = None, state: dict | None = None
     check_learner_state(learner.state if state is None else state, learner._state_specs,
                         num_states=mdp.num_states, num_episodes=learner.num_episodes,
                         max_episode_steps=learner.max_episode_steps, terminal=mdp.terminal, where=f"{where}.state",
-                        records=table_values)
+                        records=state is not None)
 
 
 def check_finite_result(tables: dict, where: str = "tables") -> None:
     """After a run: no table became NaN/inf (e.g. float32 overflow from rewards near 1e38)."""
     for key, t in tables.items():
-        bad = ~torch.isfinite(t)
-        if bad.any():
-            idx = _first(bad)
+        if not _all_finite(t):
+            idx = _first(~torch.isfinite(t))
             raise FloatingPointError(f"the run made {where}[{key!r}] non-finite ({t[idx].item()} at (learner, ...) {idx}); "
                                      "rescale the rewards")
 

@@ -120,6 +120,15 @@ def test_replaced_tables_are_checked_at_every_run(backend):
         with pytest.raises(exc, match=message):
             lr.run(max_steps=3)
         lr.tables[key] = good[key].clone()
+    lr.run(max_steps=2)  # in-place edits of a table that passed are seen (its version counter moved)
+    lr.tables["values"][7, 2] = float("inf")
+    with pytest.raises(ValueError, match=r"values'\] contains a non-finite value inf at index \(7, 2\)"):
+        lr.run(max_steps=3)
+    lr.tables["values"][7, 2] = 0.0
+    torch.view_as_real(lr.tables["amplitudes"])[1, 0, 0, 0] = 3.0  # through a view
+    with pytest.raises(ValueError, match="rows must be normalised"):
+        lr.run(max_steps=3)
+    lr.tables["amplitudes"] = good["amplitudes"].clone()
     del lr.tables["values"]
     with pytest.raises(ValueError, match=r"has entries \['amplitudes'\], expected \['amplitudes', 'values'\]"):
         lr.run()
