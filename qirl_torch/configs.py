@@ -12,6 +12,8 @@ docs/results-robustness.md.
 | ``"matched"`` | one phase-matched update to g' = g + kappa (1 - g), kappa = clip(0.01 (r + V(s')), 0, 1) | issue 6 probe; phase matching after Long 2001 |
 | ``"matched+shrink"`` | as "matched", and g' = g (1 - kappa), kappa = clip(-0.01 (r + V(s')), 0, 0.5) on negative evidence | Lemma 1's "amplify (or shrink)"; shrinking via the complement subspace |
 | ``"matched-soft"`` | as "matched" with kappa capped at 0.5, so no action is driven to probability exactly 1 | ours |
+| ``"judged"`` | Q-learning judges, the amplitudes choose: the greedy set of Q(s, .) is amplified (phase matching) a fraction kappa = 0.2 of the way to 1 - epsilon (1 - |G|/|A(s)|); offset- and scale-invariant, epsilon floor | ours (issue 12; :mod:`qirl_torch.judged`) |
+| ``"judged-fast"`` | as "judged" with kappa = 0.5 | ours |
 """
 
 from __future__ import annotations
@@ -60,7 +62,7 @@ class MatchedQiRL(QiRL):
         return out, (out != rows).any(-1).to(torch.int64)
 
 
-CONFIGURATIONS = ("paper", "paper+cap", "matched", "matched+shrink", "matched-soft")
+CONFIGURATIONS = ("paper", "paper+cap", "matched", "matched+shrink", "matched-soft", "judged", "judged-fast")
 
 #: The library's default configuration (the evidence is in docs/results-robustness.md).
 DEFAULT_CONFIGURATION = "matched+shrink"
@@ -78,6 +80,10 @@ def make_qirl(name: str = DEFAULT_CONFIGURATION, dtype: torch.dtype = torch.comp
         return MatchedQiRL(TargetProbabilitySchedule(kappa_max=0.5), dtype=dtype)
     if name == "matched+shrink":
         return MatchedQiRL(SignedTargetSchedule(kappa_max=1.0, shrink_kappa_max=0.5), shrink=True, dtype=dtype)
+    if name in ("judged", "judged-fast"):
+        from .judged import JudgedQiRL
+
+        return JudgedQiRL(kappa=0.2 if name == "judged" else 0.5, dtype=dtype)
     raise ValueError(f"unknown QiRL configuration {name!r}; known: {CONFIGURATIONS}")
 
 
@@ -85,7 +91,8 @@ def config_hyperparameters(name: str = DEFAULT_CONFIGURATION) -> dict:
     """Per-learner hyperparameters a configuration fixes: k = 0.01 for all, phases pi for the paper's.
 
     (The matched configurations choose their phases per update; phi1/phi2 are unused there.
-    Their schedules read the per-learner ``hp.k`` as the coefficient of the evidence r + V(s').)
+    Their schedules read the per-learner ``hp.k`` as the coefficient of the evidence r + V(s').
+    The judged configurations read ``hp.epsilon`` as their exploration floor and ignore k.)
     """
     if name not in CONFIGURATIONS:
         raise ValueError(f"unknown QiRL configuration {name!r}; known: {CONFIGURATIONS}")

@@ -8,8 +8,8 @@ backend, with the bad value named:
 
 * at construction: the MDP (:func:`qirl_envs.tabular.validate_mdp`: successor indices, finite
   probabilities and rewards, rows that sum to 1), the algorithm's own action set (QLearning's mask,
-  TDControl's model) and that every state reachable from a start state under it is terminal or has
-  a valid action (:func:`check_reachable_actions`), sizes within the kernel's int64
+  TDControl's model) and that every state a learner can reach from a start state under it
+  (through transitions that do not terminate) is terminal or has a valid action (:func:`check_reachable_actions`), sizes within the kernel's int64
   (:func:`check_count`);
 * at every :meth:`~qirl_torch.learner.TabularLearner.run` (the tables and the state are public,
   replaceable attributes): the hyperparameters, the tables' keys, dtypes, shapes, devices,
@@ -66,15 +66,14 @@ def check_count(value, name: str, minimum: int = 1) -> int:
 
 
 def action_set(algorithm, mdp) -> torch.Tensor:
-    """The actions ``algorithm`` may choose, bool ``[S, A]``: QLearning's own mask, TDControl's
-    model's, else (QiRL, whose amplitudes start uniform over A(s)) the MDP's."""
-    from .baselines import QLearning, TDControl
+    """The actions ``algorithm`` may choose, bool ``[S, A]``: its own ``action_mask`` (QLearning,
+    JudgedQiRL), TDControl's model's, else (QiRL, whose amplitudes start uniform over A(s)) the MDP's."""
+    from .baselines import TDControl
 
-    if isinstance(algorithm, QLearning):
-        return algorithm.action_mask
     if isinstance(algorithm, TDControl):
         return algorithm.mdp.action_mask
-    return mdp.action_mask
+    own = getattr(algorithm, "action_mask", None)  # QLearning, JudgedQiRL
+    return mdp.action_mask if own is None else own
 
 
 def check_algorithm(algorithm, mdp) -> None:
@@ -102,10 +101,13 @@ def check_algorithm(algorithm, mdp) -> None:
 
 
 def reachable_states(mdp, starts: torch.Tensor, mask: torch.Tensor) -> np.ndarray:
-    """States reachable from ``starts`` through actions in ``mask`` and outcomes of positive
-    probability, without stepping out of terminal states: bool numpy ``[S]``."""
+    """The states a learner can be in: ``starts`` and every state entered, from one of those,
+    through an action in ``mask`` and an outcome of positive probability **that does not
+    terminate** (``mdp.transition_terminated()``; after a terminating one the learner is reset to
+    its start). Nothing steps from a terminal state. Bool numpy ``[S]``. In the state form these
+    are the non-terminal states reachable without stepping out of terminal ones."""
     S = mdp.num_states
-    valid = (mask.unsqueeze(-1) & (mdp.probs > 0)).cpu()
+    valid = (mask.unsqueeze(-1) & (mdp.probs > 0) & ~mdp.transition_terminated()).cpu()
     src = valid.nonzero()[:, 0].numpy()
     dst = mdp.next_state.cpu()[valid].numpy()
     order = np.argsort(src, kind="stable")
@@ -127,12 +129,13 @@ def reachable_states(mdp, starts: torch.Tensor, mask: torch.Tensor) -> np.ndarra
 
 
 def check_reachable_actions(mdp, starts: torch.Tensor, mask: torch.Tensor, who: str) -> None:
-    """Every non-terminal state reachable from ``starts`` has an action in ``mask``."""
+    """Every non-terminal state a learner can be in (:func:`reachable_states`) has an action in ``mask``."""
     stuck = reachable_states(mdp, starts, mask) & ~mdp.terminal.cpu().numpy() & ~mask.any(-1).cpu().numpy()
     if stuck.any():
         s = int(np.flatnonzero(stuck)[0])
-        raise ValueError(f"state {s} is reachable from a start state and not terminal, but {who} has no action "
-                         f"there (its action_mask[{s}] is all False); make it terminal or allow an action")
+        raise ValueError(f"state {s} is reachable from a start state (by transitions that do not terminate) and not "
+                         f"terminal, but {who} has no action there (its action_mask[{s}] is all False); make it "
+                         "terminal or allow an action")
 
 
 def check_hparams(hp, mdp) -> None:

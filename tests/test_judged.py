@@ -1,0 +1,127 @@
+"""JudgedQiRL (qirl_torch/judged.py): Q-learning judges, amplitudes choose, the greedy set is amplified.
+
+Checked against a plain per-learner loop (Q-learning on the recorded actions, dense probability
+arithmetic for the target), for the invariances that motivate it, and on a task where the paper's
+evidence r + V(s') never amplifies (every reward negative)."""
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from conftest import random_mdp, small_chain
+from qirl_torch import Hyperparameters, QLearning, TabularLearner, probabilities
+from qirl_torch.configs import make_qirl
+from qirl_torch.judged import JudgedQiRL
+
+
+def test_one_update_reaches_the_target_and_keeps_relative_amplitudes():
+    algo = JudgedQiRL(kappa=0.3, dtype=torch.complex128)
+    mask = torch.tensor([[True, True, True, False]])
+    tables = algo.init_tables(mask, 1, torch.float64)
+    amp = torch.tensor([[0.6, 0.3j, math.sqrt(1 - 0.36 - 0.09), 0.0]], dtype=torch.complex128)
+    tables["amplitudes"][0] = amp
+    tables["q"][0, 0] = torch.tensor([1.0, 5.0, 2.0, 9.0])  # action 3 is masked: not greedy
+    hp = Hyperparameters.create(1, eta=0.5, gamma=0.9, epsilon=0.15)
+    # action 0 self-loop, r = -2: Q(0, 0) = 1 + 0.5 (-2 + 0.9 * 5 - 1) = 1.75; greedy set {1}
+    info = algo.update(tables, hp, torch.tensor([0]), torch.tensor([0]), torch.tensor([-2.0], dtype=torch.float64),
+                       torch.tensor([0]), torch.tensor([False]))
+    assert tables["q"][0, 0, 0].item() == pytest.approx(1.75)
+    T = (1 - 0.15) + 0.15 * 1 / 3
+    g = 0.09
+    p = probabilities(tables["amplitudes"][0, 0])
+    assert p[1].item() == pytest.approx(g + 0.3 * (T - g), abs=1e-12)
+    assert info["target"].item() == pytest.approx(g + 0.3 * (T - g), abs=1e-12)
+    assert p[3].item() == 0.0
+    # the complement {0, 2} keeps its relative probabilities
+    assert (p[0] / p[2]).item() == pytest.approx(0.36 / (1 - 0.36 - 0.09), rel=1e-10)
+
+
+def _loop_oracle(mdp, hp_row, actions, kappa, E, M):
+    """Q-learning on the given action sequence and the target probabilities, in plain Python."""
+    S, A = mdp.num_states, mdp.num_actions
+    mask = mdp.action_mask.numpy()
+    Q = np.zeros((S, A))
+    P = np.where(mask, 1.0 / mask.sum(-1, keepdims=True).clip(1), 0.0)
+    s, t, targets = int(hp_row["start_state"]), 0, []
+    nxt, rew, term = mdp.next_state.numpy()[..., 0], mdp.reward.numpy()[..., 0], mdp.terminal.numpy()
+    episodes = steps = 0
+    for a in actions:
+        s2, r = int(nxt[s, a]), float(rew[s, a])
+        q_next = 0.0 if term[s2] else max(Q[s2, x] for x in range(A) if mask[s2, x])
+        Q[s, a] += hp_row["eta"] * (r + hp_row["gamma"] * q_next - Q[s, a])
+        valid = [x for x in range(A) if mask[s, x]]
+        best = max(Q[s, x] for x in valid)
+        G = [x for x in valid if Q[s, x] >= best]
+        T = (1 - hp_row["epsilon"]) + hp_row["epsilon"] * len(G) / len(valid)
+        g = sum(P[s, x] for x in G)
+        target = g + kappa * (T - g)
+        for x in valid:  # phase matching moves the set's probability and keeps ratios inside each part
+            P[s, x] *= (target / g) if x in G else ((1 - target) / (1 - g) if g < 1 else 1.0)
+        targets.append(target)
+        steps += 1
+        if term[s2] or steps >= M:
+            s, steps, episodes = int(hp_row["start_state"]), 0, episodes + 1
+        else:
+            s = s2
+    return Q, P
+
+
+@pytest.mark.parametrize("kappa", [0.2, 1.0])
+def test_learner_equals_a_plain_loop(kappa):
+    mdp = small_chain()
+    hp = Hyperparameters.create(1, eta=0.3, gamma=0.9, epsilon=0.2, seed=3)
+    lr = TabularLearner(mdp, JudgedQiRL(kappa, dtype=torch.complex128), hp, 6, 15, value_dtype=torch.float64)
+    assert lr.backend == "readable"  # no fast path knows it (yet)
+    actions = []
+    while not bool(lr.state["finished"].all()):
+        actions.append(int(lr.step()["action"][0]))
+    row = dict(eta=0.3, gamma=0.9, epsilon=0.2, start_state=0)
+    Q, P = _loop_oracle(mdp, row, actions, kappa, 6, 15)
+    np.testing.assert_allclose(lr.tables["q"][0].numpy(), Q, atol=1e-12)
+    np.testing.assert_allclose(probabilities(lr.tables["amplitudes"][0]).numpy()[:-1], P[:-1], atol=1e-9)
+
+
+def test_scaling_the_rewards_changes_nothing():
+    """Q scales with the rewards (Q starts at 0), rankings and targets do not: a power-of-two
+    scale is exact in floating point, so the runs are identical."""
+    mdp = random_mdp(seed=3)
+    hp = Hyperparameters.create(8, eta=0.2, seed=torch.arange(8), epsilon=0.1)
+    runs = [TabularLearner(dataclasses.replace(mdp, reward=mdp.reward * c), make_qirl("judged"), hp, 30, 30).run()
+            for c in (1.0, 4.0, 0.25)]
+    for other in runs[1:]:
+        assert torch.equal(other.steps, runs[0].steps)
+        assert torch.equal(other.tables["amplitudes"], runs[0].tables["amplitudes"])
+
+
+def test_learns_where_every_reward_is_negative():
+    """-1 on every transition, the goal included: r + V(s') < 0 always, so the paper's evidence
+    never amplifies and matched+shrink only shrinks; the judged rule learns the shortest path."""
+    mdp = dataclasses.replace(small_chain(8), reward=torch.full((8, 3, 1), -1.0))
+    hp = Hyperparameters.create(16, eta=0.3, seed=torch.arange(16), epsilon=0.1)
+    judged = TabularLearner(mdp, make_qirl("judged"), hp, 150, 60)
+    judged.run()
+    default = TabularLearner(mdp, make_qirl("matched+shrink"), hp, 150, 60)
+    default.run()
+    forward = lambda lr: (lr.greedy_actions()[:, :-1] == 0).all(-1).float().mean().item()  # noqa: E731
+    assert forward(judged) == 1.0
+    assert forward(default) < 0.5
+    p = probabilities(judged.tables["amplitudes"])[:, 1:-1]  # states with 3 actions, forward greedy
+    outside = p[..., 1:].sum(-1)  # the complement of the greedy set keeps epsilon (1 - 1/3) once visited enough
+    assert float((outside - 0.1 * 2 / 3).abs().max()) < 0.02 and float(p.min()) > 0
+
+
+def test_bad_arguments():
+    with pytest.raises(ValueError, match="kappa must lie in"):
+        JudgedQiRL(0.0)
+    with pytest.raises(TypeError, match="action_mask"):
+        JudgedQiRL(0.5, torch.ones(3))
+    algo = JudgedQiRL(0.5, torch.ones(2, 2, dtype=torch.bool))
+    with pytest.raises(ValueError, match="differs"):
+        algo.init_tables(torch.tensor([[True, False], [True, True]]), 1)
+    mdp = small_chain()
+    wider = torch.ones_like(mdp.action_mask)
+    with pytest.raises(ValueError, match=r"JudgedQiRL.action_mask\[0, 2\] is True but the MDP has no action 2"):
+        TabularLearner(mdp, JudgedQiRL(0.5, wider), Hyperparameters.create(1), 3)
