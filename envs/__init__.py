@@ -5,6 +5,8 @@ from .random_graphs import random_chain_graph
 from .tabular import (
     TabularMDP,
     deterministic_successors,
+    deterministic_terminated,
+    evaluate_policy,
     greedy_path,
     greedy_policy,
     mdp_from_edges,
@@ -34,6 +36,8 @@ __all__ = [
     "TabularEnv",
     "TabularMDP",
     "deterministic_successors",
+    "deterministic_terminated",
+    "evaluate_policy",
     "greedy_path",
     "greedy_policy",
     "load_edge_list",

@@ -10,15 +10,18 @@ Keys (batch size ``[B]``):
 - ``"action_mask"``: bool ``[B, A]``, the valid actions A(s) of the current state;
 - ``"step_count"``: int64 ``[B, 1]``, transitions since the learner's last reset;
 - ``"action"``: int64 ``[B]`` (``action_encoding="index"``) or one-hot ``[B, A]`` (``"one_hot"``);
-- ``("next", "reward")`` float ``[B, 1]``; ``"terminated"`` (entered a terminal state),
-  ``"truncated"`` (``max_episode_steps`` reached without terminating) and ``"done"`` (either),
-  bool ``[B, 1]``. Truncation never sets ``terminated``, so TD targets bootstrap through it.
+- ``("next", "reward")`` float ``[B, 1]``; ``"terminated"`` (the transition terminated:
+  :func:`qirl_envs.tabular.step`'s per-transition flag, i.e. it entered a terminal state in the
+  MDP's state form, or the outcome's own ``terminated`` in its transition form), ``"truncated"``
+  (``max_episode_steps`` reached without terminating) and ``"done"`` (either), bool ``[B, 1]``.
+  Truncation never sets ``terminated``, so TD targets bootstrap through it.
 
 The action spec's mask follows the current state (``Categorical.update_mask``), so
-``env.rand_action`` samples valid actions only. A learner that sits in a terminal state (done,
-waiting for a reset) has no valid action: its row of the *spec* mask allows every action so that
-sampling the whole batch still works, while its ``"action_mask"`` observation is all False and
-stepping it raises. Policies must read ``"action_mask"``: ``torchrl.envs.utils.RandomPolicy``
+``env.rand_action`` samples valid actions only. A learner whose episode terminated waits for a
+reset: stepping it raises (``episode_terminated``). In a terminal state it has no valid action
+(its row of the *spec* mask then allows every action so that sampling the whole batch still
+works, while its ``"action_mask"`` observation is all False); after a terminating transition into
+a non-terminal state (transition form) ``"action_mask"`` shows that state's actions. Policies must read ``"action_mask"``: ``torchrl.envs.utils.RandomPolicy``
 clones the action spec when built and so never sees the mask updates; use
 :class:`MaskedRandomPolicy` for uniform random actions in a Collector. Stochastic transitions draw their uniforms from an env-local
 ``torch.Generator`` (seeded by ``seed`` / ``set_seed``).
@@ -55,6 +58,8 @@ class TabularEnv(EnvBase):
             ``mdp.probs``, ``mdp.action_mask``, ``mdp.terminal``): what a TD baseline needs.
         start_states: int64 ``[B]``.
         state: int64 ``[B]``, the current state of each learner.
+        episode_terminated: bool ``[B]``, whether each learner's last transition terminated (it
+            must be reset before it steps again).
     """
 
     def __init__(
@@ -86,6 +91,7 @@ class TabularEnv(EnvBase):
         self.start_states = self._check_starts(start_states, B)
         self.state = self.start_states.clone()
         self.step_count = torch.zeros(B, dtype=torch.int64, device=device)
+        self.episode_terminated = torch.zeros(B, dtype=torch.bool, device=device)
         self._rng = torch.Generator(device=device)
         self._rng.manual_seed(0 if seed is None else int(seed))
         self._make_specs()
@@ -145,6 +151,7 @@ class TabularEnv(EnvBase):
             which = reset.reshape(B, -1).any(-1).to(self.device)
         self.state = torch.where(which, self.start_states, self.state)
         self.step_count = torch.where(which, 0, self.step_count)
+        self.episode_terminated = self.episode_terminated & ~which
         self._update_action_mask()
         false = torch.zeros(B, 1, dtype=torch.bool, device=self.device)
         out = self._observation()
@@ -157,6 +164,9 @@ class TabularEnv(EnvBase):
         if terminal_now.any():
             b = int(terminal_now.nonzero()[0])
             raise ValueError(f"learner {b} is in terminal state {int(self.state[b])}: reset it before stepping")
+        if self.episode_terminated.any():
+            b = int(self.episode_terminated.nonzero()[0])
+            raise ValueError(f"the episode of learner {b} terminated (in state {int(self.state[b])}): reset it before stepping")
         valid = self.mdp.action_mask[self.state, action]
         if not valid.all():
             b = int((~valid).nonzero()[0])
@@ -171,6 +181,7 @@ class TabularEnv(EnvBase):
         next_state, reward, terminated = step(self.mdp, self.state, action, u)
         self.state = next_state
         self.step_count = self.step_count + 1
+        self.episode_terminated = terminated
         if self.max_episode_steps is None:
             truncated = torch.zeros_like(terminated)
         else:

@@ -4,7 +4,8 @@ Both expose the QiRL interface (``init_tables``, ``act``, ``update``, ``greedy_a
 ``action_probabilities``), so the batched learner and the TorchRL modules run them unchanged.
 
 * :class:`TDControl` learns V by TD(0) (eq. 2) and acts on the one-step lookahead
-  q(s, a) = sum_k p_k (r_k + gamma V(s'_k)) through the MDP's successor table (model-based
+  q(s, a) = sum_k p_k (r_k + gamma (1 - terminated_k) V(s'_k)) through the MDP's successor table
+  and its per-transition termination (``mdp.transition_terminated()``) (model-based
   selection, as a tabular "TD algorithm" must be to choose actions from V alone).
 * :class:`QLearning` is Watkins' model-free Q-learning (Watkins and Dayan 1992):
   Q(s, a) <- Q(s, a) + eta (r + gamma max_a' Q(s', a') - Q(s, a)).
@@ -78,16 +79,19 @@ class TDControl:
         return {"values": torch.zeros(batch_size, action_mask.shape[0], dtype=value_dtype, device=action_mask.device)}
 
     def lookahead(self, tables: dict, hp: Hyperparameters, obs: torch.Tensor | None = None) -> torch.Tensor:
-        """q(s, a) = sum_k p_k (r_k + gamma V(s'_k)), V(terminal) = 0: ``[B, A]`` at ``obs`` ``[B]``, else ``[B, S, A]``."""
+        """q(s, a) = sum_k p_k (r_k + gamma (1 - terminated_k) V(s'_k)) (the bootstrap dropped on a
+        terminating outcome of the model): ``[B, A]`` at ``obs`` ``[B]``, else ``[B, S, A]``."""
         m = self.mdp
         values = tables["values"]
         batch = values.shape[0]
         if obs is None:
             nxt, probs, reward = m.next_state.expand(batch, -1, -1, -1), m.probs, m.reward
+            done = m.terminal[nxt] if m.terminated is None else m.terminated
         else:
             nxt, probs, reward = m.next_state[obs], m.probs[obs], m.reward[obs]
+            done = m.terminal[nxt] if m.terminated is None else m.terminated[obs]
         v_next = values.gather(1, nxt.reshape(batch, -1)).reshape(nxt.shape)
-        v_next = torch.where(m.terminal[nxt], 0.0, v_next)
+        v_next = torch.where(done, 0.0, v_next)
         gamma = hp.gamma.to(values.dtype).reshape((batch,) + (1,) * (nxt.ndim - 1))
         return (probs * (reward + gamma * v_next)).sum(-1)
 

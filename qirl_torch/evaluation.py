@@ -4,8 +4,9 @@ Definitions used throughout the docs and examples:
 
 * **greedy path**: from a learner's start state, follow its greedy action in every state (the most
   probable action for QiRL, argmax of the lookahead or of Q for the baselines) through the MDP's
-  deterministic successors. Its **length** is the number of transitions to the first terminal
-  state, or -1 if none is reached within ``max_len`` transitions.
+  deterministic successors. Its **length** is the number of transitions up to the first one that
+  terminates (in the MDP's state form: that enters a terminal state; in its transition form: whose
+  own ``terminated`` flag is set), or -1 if none within ``max_len`` transitions.
 * **optimal**: the greedy path's length equals the shortest path length from that start (ties
   between equally short paths all count).
 * **settled at episode e**: the greedy path is optimal at every evaluation from the first one made
@@ -30,21 +31,29 @@ def greedy_path_lengths(successors: torch.Tensor, terminal: torch.Tensor, greedy
 
     Args:
         successors: int64 ``[S, A]``, the deterministic successor table (``qirl_envs.deterministic_successors``).
-        terminal: bool ``[S]``.
+        terminal: what terminates: bool ``[S]``, entering a terminal state (``mdp.terminal``, the
+            state form), or bool ``[S, A]``, taking that action there
+            (``qirl_envs.deterministic_terminated(mdp)``, either form).
         greedy: int64 ``[B, S]``, each learner's greedy action per state.
         starts: int64 ``[B]``.
         max_len: longest path followed.
 
     Returns:
-        int64 ``[B]``: transitions to the first terminal state, -1 if none within ``max_len``.
+        int64 ``[B]``: transitions up to the first terminating one, -1 if none within ``max_len``.
     """
+    if terminal.shape not in ((successors.shape[0],), tuple(successors.shape)):
+        raise ValueError(f"terminal must be bool [S] or [S, A] = {tuple(successors.shape)}, got {tuple(terminal.shape)}")
+    per_transition = terminal.ndim == 2
     batch = greedy.shape[0]
     rows = torch.arange(batch, device=greedy.device)
     state = starts.clone()
     length = torch.full((batch,), -1, dtype=torch.int64, device=greedy.device)
     for t in range(1, max_len + 1):
-        state = successors[state, greedy[rows, state].clamp_min(0)]
-        length = torch.where((length < 0) & terminal[state], t, length)
+        action = greedy[rows, state].clamp_min(0)
+        ends = terminal[state, action] if per_transition else None
+        state = successors[state, action]
+        ends = terminal[state] if ends is None else ends
+        length = torch.where((length < 0) & ends, t, length)
     return length
 
 

@@ -1,8 +1,11 @@
 """The batched tabular learner: B independent learners stepped together on one tabular MDP.
 
 The only Python loop is over time steps. Every learner runs its own episodes from its own start
-state (``hp.start_state``) and resets on its own when it reaches a terminal state (termination) or
-``max_episode_steps`` (truncation, which is not termination: V(s') is still bootstrapped). A
+state (``hp.start_state``) and resets on its own when a transition terminates (termination:
+``qirl_envs.tabular.step``'s per-transition flag, entering a terminal state in the MDP's state form,
+the outcome's own ``terminated`` in its transition form; V(s') and Q(s', .) are not bootstrapped
+there) or at ``max_episode_steps`` (truncation, which is not termination: V(s') is still
+bootstrapped). A
 learner stops once it has finished ``num_episodes`` episodes, or, with ``stop_tolerance = e``,
 after the first episode in which every update had |Delta V(s)| <= e (the stopping rule of Fig. 1).
 
@@ -14,8 +17,9 @@ batched ones; at complex64 the batched backends' vectorised kernels may round a 
 another batch size, which the paper's rule can amplify into another action (tests/test_learner.py).
 The device is the MDP's.
 
-Records, per learner and episode (``[B, num_episodes]``): steps, return, success (ended in one of
-``goal_states``, default the MDP's terminal states); plus the final tables.
+Records, per learner and episode (``[B, num_episodes]``): steps, return, success (the episode ended
+by a terminating transition into one of ``goal_states``, default ``mdp.terminating_states()``: every
+termination counts); plus the final tables.
 """
 
 from __future__ import annotations
@@ -101,7 +105,9 @@ class TabularLearner:
         hparams: :class:`Hyperparameters` of batch size B (moved to the MDP's device).
         num_episodes: episodes per learner, E >= 1.
         max_episode_steps: time limit of an episode (truncation).
-        goal_states: bool ``[S]`` counted as success; default ``mdp.terminal``.
+        goal_states: bool ``[S]``: an episode succeeds when its terminating transition enters one
+            of them (``terminated & goal_states[s']``); default ``mdp.terminating_states()``
+            (``mdp.terminal`` in the state form), so that every termination counts.
         stop_tolerance: e of the stopping rule, or None to always run ``num_episodes``.
         value_dtype: dtype of V (and Q) tables.
         backend: how :meth:`run` steps: ``"readable"`` (:meth:`step`, the reference), ``"fused"``
@@ -133,7 +139,7 @@ class TabularLearner:
         check_reachable_actions(mdp, self.hp.start_state, action_set(algorithm, mdp), repr(algorithm))
         self.num_episodes, self.max_episode_steps = num_episodes, max_episode_steps
         if goal_states is None:
-            goal_states = mdp.terminal
+            goal_states = mdp.terminating_states()
         if not isinstance(goal_states, torch.Tensor) or goal_states.shape != (mdp.num_states,) or goal_states.dtype != torch.bool:
             raise ValueError(f"goal_states must be bool [{mdp.num_states}], got {getattr(goal_states, 'dtype', type(goal_states).__name__)} "
                              f"{tuple(getattr(goal_states, 'shape', ()))}")

@@ -48,11 +48,12 @@ def run_study(mdp, algorithm, hp: Hyperparameters, num_episodes: int, max_episod
 
     ``episode_grid``: episodes at which ``optimal_by_episode`` is reported (default 20 points).
     """
-    from qirl_envs import deterministic_successors, shortest_path_lengths
+    from qirl_envs import deterministic_successors, deterministic_terminated, shortest_path_lengths
 
     t0 = time.perf_counter()
     learner = TabularLearner(mdp, algorithm, hp, num_episodes, max_episode_steps, **learner_kwargs)
     successors = deterministic_successors(mdp)
+    ends = deterministic_terminated(mdp) if mdp.per_transition else mdp.terminal  # what ends a greedy path
     starts = learner.hp.start_state
     unique = torch.unique(starts)
     table = dict(zip(unique.tolist(), shortest_path_lengths(mdp, unique.tolist()).tolist()))
@@ -65,7 +66,7 @@ def run_study(mdp, algorithm, hp: Hyperparameters, num_episodes: int, max_episod
     tracker = SettleTracker.create(hp.batch_size, starts.device)
 
     def evaluate():
-        lengths = greedy_path_lengths(successors, mdp.terminal, learner.greedy_actions(), starts, max_len)
+        lengths = greedy_path_lengths(successors, ends, learner.greedy_actions(), starts, max_len)
         optimal = lengths == shortest
         episode = learner.state["episode"].clamp_max(num_episodes - 1)
         tracker.update(episode, optimal)

@@ -89,7 +89,7 @@ def cases(draw):
     s, a, o = draw(st.integers(0, S - 1)), draw(st.integers(0, A - 1)), draw(st.integers(0, K - 1))
 
     if kind == "mdp":
-        field = draw(st.sampled_from(["next_state", "probs", "reward", "action_mask", "terminal", "dtype"]))
+        field = draw(st.sampled_from(["next_state", "probs", "reward", "action_mask", "terminal", "terminated", "dtype"]))
         if field == "next_state":
             value = draw(st.sampled_from(BIG + [S, S + 1]))
             mdp = replace_entry(mdp, "next_state", (s, a, o), value)
@@ -110,6 +110,20 @@ def cases(draw):
         elif field == "terminal":
             mdp = replace_entry(mdp, "terminal", 0, True)  # the start state
             verdict.update(error=True, names=["terminal"])
+        elif field == "terminated":  # the transition form of the same MDP, then one fault
+            mdp = dataclasses.replace(mdp, terminated=mdp.terminal[mdp.next_state].clone())
+            how = draw(st.sampled_from(["flip", "dtype", "shape"]))
+            if how == "flip":  # refused only where a live outcome into a terminal state stops terminating
+                live = bool(mdp.action_mask[s, a]) and bool(mdp.probs[s, a, o] > 0)
+                into_terminal = bool(mdp.terminal[mdp.next_state[s, a, o]])
+                mdp = replace_entry(mdp, "terminated", (s, a, o), not bool(mdp.terminated[s, a, o]))
+                verdict.update(error=live and into_terminal, names=["terminated"])
+            elif how == "dtype":
+                mdp = dataclasses.replace(mdp, terminated=mdp.terminated.to(torch.uint8))
+                verdict.update(error=True, names=["terminated"])
+            else:
+                mdp = dataclasses.replace(mdp, terminated=mdp.terminated[..., :1].repeat(1, 1, K + 1))
+                verdict.update(error=True, names=["terminated", str((S, A, K))])
         else:
             f = draw(st.sampled_from(["next_state", "action_mask", "terminal"]))
             mdp = dataclasses.replace(mdp, **{f: getattr(mdp, f).to(torch.int32)})

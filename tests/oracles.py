@@ -4,7 +4,9 @@
   matrix, and its L-th power applied to the row.
 * :func:`loop_learner`: one learner of Fig. 1 (or a baseline) as a plain per-step Python loop over
   Python floats and lists, using the dense operator. It draws its uniforms from the same
-  counter-based streams as the batched learner, so the two must agree step for step.
+  counter-based streams as the batched learner, so the two must agree step for step. Termination
+  is read per outcome (``terminated[s][a][k]``: the MDP's ``terminated`` in the transition form,
+  ``terminal[s'_k]`` in the state form).
 """
 
 from __future__ import annotations
@@ -52,16 +54,26 @@ def _sample(probs, u) -> int:
     return last
 
 
-def loop_learner(mdp, algorithm: str, hp: dict, num_episodes: int, max_episode_steps: int, schedule=None):
+def loop_learner(mdp, algorithm: str, hp: dict, num_episodes: int, max_episode_steps: int, schedule=None,
+                 reinforce=None, goal=None, with_success: bool = False):
     """One learner, plain Python. ``algorithm`` in {"qirl", "td_epsilon_greedy", "q_epsilon_greedy",
     "td_boltzmann", "q_boltzmann"}; ``hp`` a dict of Python scalars (eta, gamma, k, phi1, phi2,
-    epsilon, temperature, start_state, seed). Returns (steps, returns, amplitudes, values, q)."""
+    epsilon, temperature, start_state, seed). QiRL amplifies by ``dense_amplify`` with
+    L = ``schedule(r, V(s'), g, k)``, or, given ``reinforce(row, a, r, V(s'), g) -> row`` (complex128
+    numpy ``[A]``), by that. Returns (steps, returns, amplitudes, values, q), and with
+    ``with_success`` the per-episode success list too (terminated into a ``goal`` state, a list of
+    bools ``[S]``; default: every termination)."""
     S, A = mdp.num_states, mdp.num_actions
     nxt = mdp.next_state.tolist()
     probs_k = mdp.probs.double().tolist()
     rew = mdp.reward.double().tolist()
     mask = mdp.action_mask.tolist()
     terminal = mdp.terminal.tolist()
+    if mdp.terminated is None:
+        ends = [[[terminal[s2] for s2 in nxt[s][a]] for a in range(A)] for s in range(S)]
+    else:
+        ends = mdp.terminated.tolist()
+    goal = [True] * S if goal is None else list(goal)
     seed = torch.tensor([hp["seed"]], dtype=torch.int64)
     keys = {s: rng.stream_key(seed, s) for s in (1, 2, 3, 4)}
     amps = []
@@ -70,15 +82,15 @@ def loop_learner(mdp, algorithm: str, hp: dict, num_episodes: int, max_episode_s
         amps.append(np.array([1 / math.sqrt(n) if mask[s][a] else 0.0 for a in range(A)], dtype=np.complex128))
     V = [0.0] * S
     Q = [[0.0] * A for _ in range(S)]
-    steps, returns = [], []
+    steps, returns, successes = [], [], []
     counter = 0
     gamma = hp["gamma"]
 
     def lookahead(s):
         out = []
         for a in range(A):
-            out.append(sum(p * (r + gamma * (0.0 if terminal[s2] else V[s2]))
-                           for p, s2, r in zip(probs_k[s][a], nxt[s][a], rew[s][a])))
+            out.append(sum(p * (r + gamma * (0.0 if done else V[s2]))
+                           for p, s2, r, done in zip(probs_k[s][a], nxt[s][a], rew[s][a], ends[s][a])))
         return out
 
     def choose(qs, s, u_explore, u_action, selection):
@@ -94,7 +106,7 @@ def loop_learner(mdp, algorithm: str, hp: dict, num_episodes: int, max_episode_s
 
     for _ in range(num_episodes):
         s = hp["start_state"]
-        t, ret = 0, 0.0
+        t, ret, success = 0, 0.0, False
         while True:
             u_act, u_tr = _u(keys[1], counter), _u(keys[2], counter)
             u_ex, u_exa = _u(keys[3], counter), _u(keys[4], counter)
@@ -106,7 +118,7 @@ def loop_learner(mdp, algorithm: str, hp: dict, num_episodes: int, max_episode_s
                 a = choose(Q[s], s, u_ex, u_exa, algorithm[2:])
             k = _sample(probs_k[s][a], u_tr) if len(probs_k[s][a]) > 1 else 0
             s2, r = nxt[s][a][k], rew[s][a][k]
-            term = terminal[s2]
+            term = ends[s][a][k]
             if algorithm.startswith("q_"):
                 target = r + (0.0 if term else gamma * max(Q[s2][b] for b in range(A) if mask[s2][b]))
                 Q[s][a] += hp["eta"] * (target - Q[s][a])
@@ -115,17 +127,23 @@ def loop_learner(mdp, algorithm: str, hp: dict, num_episodes: int, max_episode_s
             if algorithm == "qirl":
                 v_next = 0.0 if term else V[s2]
                 g = abs(amps[s][a]) ** 2
-                L = schedule(r, v_next, g, hp["k"])
-                amps[s] = dense_amplify(amps[s], a, L, hp["phi1"], hp["phi2"])
+                if reinforce is not None:
+                    amps[s] = reinforce(amps[s], a, r, v_next, g)
+                else:
+                    L = schedule(r, v_next, g, hp["k"])
+                    amps[s] = dense_amplify(amps[s], a, L, hp["phi1"], hp["phi2"])
             counter += 1
             t += 1
             ret += r
             if term or t >= max_episode_steps:
+                success = bool(term and goal[s2])
                 break
             s = s2
         steps.append(t)
         returns.append(ret)
-    return steps, returns, np.stack(amps), np.array(V), np.array(Q)
+        successes.append(success)
+    out = (steps, returns, np.stack(amps), np.array(V), np.array(Q))
+    return out + (successes,) if with_success else out
 
 
 def paper_schedule(r, v_next, g, k) -> int:

@@ -525,9 +525,11 @@ def test_frozenlake_slippery_conversion_matches_env_statistics():
 def test_mdp_from_gymnasium_errors():
     with pytest.raises(ValueError, match="P has no entry for state 1"):
         mdp_from_gymnasium({0: {0: [(1.0, 0, 0.0, False)]}}, 2, 1)
+    # state 1 entered both with terminated=True and terminated=False: the transition form (it used to be refused)
     P = {0: {0: [(1.0, 1, 0.0, True)], 1: [(1.0, 1, 0.0, False)]}, 1: {0: [(1.0, 1, 0.0, True)]}}
-    with pytest.raises(ValueError, match="state 1 is entered both with terminated=True and terminated=False"):
-        mdp_from_gymnasium(P, 2, 2)
+    both = mdp_from_gymnasium(P, 2, 2)
+    assert both.per_transition and both.terminated[:, :, 0].tolist() == [[True, False], [True, False]]
+    assert both.terminal.tolist() == [False, False]  # no state is entered only terminally
     with pytest.raises(ValueError, match=r"P\[0\]\[0\]\[0\] has next_state 5 outside \[0, 1\)"):
         mdp_from_gymnasium({0: {0: [(1.0, 5, 0.0, False)]}}, 1, 1)
     with pytest.raises(ValueError, match=r"P\[0\] has action 3 outside \[0, 1\)"):

@@ -72,7 +72,7 @@ class _Job(ctypes.Structure):
     the C struct when the library loads (:func:`_check_layout`)."""
 
     _fields_ = ([(n, _i64) for n in ("S", "A", "K", "E", "max_episode_steps")]
-                + [(n, _ptr) for n in ("next_state", "probs", "reward", "action_mask", "terminal", "goal")]
+                + [(n, _ptr) for n in ("next_state", "probs", "reward", "action_mask", "terminated", "goal")]
                 + [(n, _i64) for n in ("algorithm", "selection", "schedule", "n_wrappers")]
                 + [("wrapper_kind", _i64 * MAX_WRAPPERS), ("wrapper_arg", _i64 * MAX_WRAPPERS)]
                 + [(n, _i64) for n in ("phases_pi", "target_kind", "shrink", "max_iterations", "has_stop")]
@@ -415,9 +415,20 @@ def supports_learner(learner) -> bool:
         fields = ("next_state", "probs", "reward", "action_mask", "terminal")
         if not all(torch.equal(getattr(alg.mdp, f).cpu(), getattr(mdp, f)) for f in fields):
             return False
+        if not torch.equal(_transition_terminated(alg.mdp).cpu(), _transition_terminated(mdp)):
+            return False
     if isinstance(alg, QLearning) and alg.action_mask.shape != mdp.action_mask.shape:
         return False
     return all(t.dtype in (torch.float32, torch.complex64) for t in learner.tables.values())
+
+
+def _transition_terminated(mdp) -> torch.Tensor:
+    """``mdp.transition_terminated()`` (bool ``[S, A, K]``) without indexing out of range: in the
+    state form a successor outside ``[0, S)`` (a table changed after validation) reads a clamped
+    entry, never used, since the kernel refuses that successor before it reads the flag."""
+    if mdp.terminated is not None:
+        return mdp.terminated
+    return mdp.terminal[mdp.next_state.clamp(0, mdp.num_states - 1)]
 
 
 def _error(lib, code: int) -> tuple[str, str]:
@@ -463,7 +474,8 @@ class NativeRunner:
         for name, t, dtype, shape in (
                 ("next_state", mdp.next_state, torch.int64, (S, A, K)), ("probs", mdp.probs, torch.float32, (S, A, K)),
                 ("reward", mdp.reward, torch.float32, (S, A, K)), ("action_mask", select_mask, torch.uint8, (S, A)),
-                ("terminal", mdp.terminal, torch.uint8, (S,)), ("goal", learner.goal_states, torch.uint8, (S,))):
+                ("terminated", _transition_terminated(mdp), torch.uint8, (S, A, K)),
+                ("goal", learner.goal_states, torch.uint8, (S,))):
             setattr(job, name, self._ptr(_check_buffer(_c(t, dtype), f"mdp.{name}", dtype, shape)))
         if is_matched(alg):
             job.algorithm = _ALG["matched"]

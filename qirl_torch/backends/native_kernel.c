@@ -45,10 +45,10 @@ enum { TARGET_UP = 0, TARGET_SIGNED = 1 };
 #define JOB_FIELDS(F, ARR)                                                                                   \
     /* sizes */                                                                                              \
     F(int64_t, S) F(int64_t, A) F(int64_t, K) F(int64_t, E) F(int64_t, max_episode_steps)                    \
-    /* MDP: next_state/probs/reward [S, A, K], terminal/goal [S]; action_mask [S, A]: the baselines'        \
-       action sets */                                                                                        \
+    /* MDP: next_state/probs/reward [S, A, K]; terminated [S, A, K]: whether each outcome ends the        \
+       episode (mdp.transition_terminated()); goal [S]; action_mask [S, A]: the baselines' action sets */    \
     F(const int64_t *, next_state) F(const float *, probs) F(const float *, reward)                          \
-    F(const uint8_t *, action_mask) F(const uint8_t *, terminal) F(const uint8_t *, goal)                    \
+    F(const uint8_t *, action_mask) F(const uint8_t *, terminated) F(const uint8_t *, goal)                  \
     /* algorithm */                                                                                          \
     F(int64_t, algorithm) F(int64_t, selection) F(int64_t, schedule) F(int64_t, n_wrappers)                  \
     ARR(int64_t, wrapper_kind, MAX_WRAPPERS) ARR(int64_t, wrapper_arg, MAX_WRAPPERS)                         \
@@ -139,9 +139,10 @@ static inline double safe_sqrt(double x) { return x > 0 ? sqrt(x) : 0.0; }
 #define UNLIKELY(x) __builtin_expect(!!(x), 0)
 #define OUTSIDE(x, n) ((uint64_t)(x) >= (uint64_t)(n)) /* x < 0 or x >= n */
 
-/* 0, or ERR_NO_OUTCOME / ERR_NEXT_STATE with the offending value in *bad (nothing read out of range) */
+/* 0, or ERR_NO_OUTCOME / ERR_NEXT_STATE with the offending value in *bad (nothing read out of range);
+   *terminated is the outcome's flag (terminated [S, A, K]) */
 static inline int64_t mdp_step(const Job *j, int64_t s, int64_t a, double u, int64_t *next, float *reward,
-                               int64_t *bad) {
+                               uint8_t *terminated, int64_t *bad) {
     int64_t base = (s * j->A + a) * j->K, o = 0;
     if (j->K > 1) {
         double p[MAX_ACTIONS];
@@ -153,6 +154,7 @@ static inline int64_t mdp_step(const Job *j, int64_t s, int64_t a, double u, int
     if (UNLIKELY(OUTSIDE(n, j->S))) return *bad = n, ERR_NEXT_STATE;
     *next = n;
     *reward = j->reward[base + o];
+    *terminated = j->terminated[base + o];
     return NATIVE_OK;
 }
 
@@ -347,7 +349,7 @@ static int64_t select_action(const Job *j, int64_t bi, const float *qrow, const 
     return sample_categorical(p, A, uniform(j->key_explore_action[bi], counter));
 }
 
-/* TDControl.lookahead at one state: q(s, a) = sum_k p_k (r_k + gamma V(s'_k)), V(terminal) = 0;
+/* TDControl.lookahead at one state: q(s, a) = sum_k p_k (r_k + gamma (1 - terminated_k) V(s'_k));
    ERR_NEXT_STATE with the value in *bad for a next state outside [0, S) */
 static int64_t lookahead(const Job *j, const float *V, float gamma, int64_t s, float *qrow, int64_t *bad) {
     for (int64_t a = 0; a < j->A; a++) {
@@ -355,7 +357,7 @@ static int64_t lookahead(const Job *j, const float *V, float gamma, int64_t s, f
         for (int64_t o = 0; o < j->K; o++) {
             int64_t i = (s * j->A + a) * j->K + o, n = j->next_state[i];
             if (UNLIKELY(OUTSIDE(n, j->S))) return *bad = n, ERR_NEXT_STATE;
-            float vn = j->terminal[n] ? 0.0f : V[n];
+            float vn = j->terminated[i] ? 0.0f : V[n];
             sum += j->probs[i] * (j->reward[i] + gamma * vn);
         }
         qrow[a] = sum;
@@ -412,9 +414,10 @@ static int64_t run_learner(const Job *j, int64_t bi) {
             err = action < 0 ? ERR_NO_ACTION : (action >= A ? ERR_ACTION : ERR_ACTION_MASKED), bad = action;
             break;
         }
-        err = mdp_step(j, s, action, j->K > 1 ? uniform(j->key_transition[bi], counter) : 0.0, &next, &reward, &bad);
+        uint8_t terminated;
+        err = mdp_step(j, s, action, j->K > 1 ? uniform(j->key_transition[bi], counter) : 0.0, &next, &reward,
+                       &terminated, &bad);
         if (UNLIKELY(err)) break;
-        uint8_t terminated = j->terminal[next];
         /* update */
         if (j->algorithm == ALG_Q) {
             float q_next = -INFINITY;

@@ -115,11 +115,15 @@ def load_checkpoint(path: str, modules: dict[str, nn.Module], generators: dict[s
 
 def tabular_env_state(env) -> tuple[dict, dict]:
     """(extra tensors, generators) that resume a ``qirl_envs.TabularEnv`` mid-episode."""
-    return {"env_state": env.state.clone(), "env_step_count": env.step_count.clone()}, {"env": env._rng}
+    return ({"env_state": env.state.clone(), "env_step_count": env.step_count.clone(),
+             "env_episode_terminated": env.episode_terminated.clone()}, {"env": env._rng})
 
 
 def restore_tabular_env_state(env, extra: dict) -> None:
     """Put a ``TabularEnv`` back into the states saved by :func:`tabular_env_state` (generator separately)."""
     env.state = extra["env_state"].to(env.device).clone()
     env.step_count = extra["env_step_count"].to(env.device).clone()
+    done = extra.get("env_episode_terminated")  # absent in files written before per-transition termination
+    env.episode_terminated = (torch.zeros_like(env.state, dtype=torch.bool) if done is None
+                              else done.to(device=env.device, dtype=torch.bool).clone())
     env._update_action_mask()
