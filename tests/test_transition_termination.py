@@ -427,6 +427,24 @@ def test_shortest_paths_greedy_paths_and_reachability_stop_only_at_terminating_t
         greedy_path_lengths(succ, ends[:, :2], greedy, starts, 12)
 
 
+def test_run_study_measures_paths_up_to_the_terminating_transition():
+    """run_study on the transition form: its shortest lengths are the plain BFS's and its final
+    greedy lengths those of greedy_path walked from each learner's final greedy policy."""
+    from qirl_torch.study import run_study
+
+    mdp = both_ways(deterministic=True)
+    hp = Hyperparameters.create(6, eta=0.5, gamma=0.9, epsilon=0.2, start_state=[0, 1, 2, 3, 0, 2], seed=range(6))
+    res = run_study(mdp, QLearning(mdp.action_mask), hp, 40, max_episode_steps=30, eval_every=50, backend="readable")
+    assert res.shortest.tolist() == [plain_shortest(mdp, s) for s in (0, 1, 2, 3, 0, 2)] == [1, 1, 2, 1, 1, 2]
+    lr = TabularLearner(mdp, QLearning(mdp.action_mask), hp, 40, 30, backend="readable")
+    lr.run()  # the same run in one piece
+    greedy = lr.greedy_actions()
+    for b, start in enumerate(hp.start_state.tolist()):
+        states, reached = greedy_path(mdp, greedy[b], start, 10)
+        assert res.final_length[b] == (len(states) - 1 if reached else -1)
+    assert bool((res.final_length > 0).all())
+
+
 def test_reachability_goes_on_only_through_transitions_that_do_not_terminate():
     # 0 -a0-> 1 (ends), 0 -a1-> 2; 1 -a0-> 3; 2 -a0-> 0; 3 -a0-> 0: 3 is reachable only through 1, which
     # a learner never occupies unless some transition enters 1 without ending
@@ -498,8 +516,9 @@ def test_other_toy_text_envs_keep_the_state_form(env_id, kwargs):
 def test_native_q_learning_learns_taxi_to_the_optimal_value_from_most_start_states():
     """One learner per start state of Taxi's initial distribution (300), 100 episodes each.
 
-    Measured (this seed, eta 0.5, epsilon 0.1, gamma 0.99): 297 of 300 greedy policies are exactly
-    optimal from their start (99.0 %), in 0.1 s of native time; 200 episodes gave 99.3 %, 500 100 %."""
+    Measured (these seeds, eta 0.5, epsilon 0.1, gamma 0.99, 2 threads): 297 of 300 greedy policies
+    are exactly optimal from their start (99.0 %; 1.2e6 learner-steps, 0.05 s native); 50 episodes
+    gave 297 too, 200 episodes 298, 500 episodes 300. The test asks for 95 %."""
     if not native.available():
         pytest.skip(native.unavailable_reason())
     env = gym.make("Taxi-v4").unwrapped
