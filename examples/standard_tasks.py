@@ -1,0 +1,159 @@
+"""Standard tabular tasks: every QiRL configuration against TD(0) and Q-learning (issue 12).
+
+Gymnasium's toy_text tasks, converted to ``TabularMDP`` (``mdp_from_gymnasium``; Taxi needs the
+per-transition termination form): Taxi-v4, CliffWalking-v1, FrozenLake-v1 4x4 and 8x8, slippery
+and not. For each task, method and learning rate, ``--seeds`` learners run as one batch, each from
+a start state drawn from the task's initial distribution. Every ``--segment`` lockstep steps the
+greedy (most probable / argmax) policy of each learner is evaluated *exactly* on the model
+(``evaluate_policy``: a linear solve, not sampled returns) at its own start state and compared with
+the optimum (``value_iteration``). Reported per task, method and eta:
+
+* optimal: the fraction of learners whose greedy value is the optimum (to 1e-6 relative);
+* within 10 %: the fraction with |V - V*| <= 0.1 |V*|;
+* a learning curve of "within 10 %" against episodes.
+Proportions come with 95 % Wilson intervals over the learners (seeds).
+
+    python examples/standard_tasks.py --quick                     # a smoke run, under a minute
+    python examples/standard_tasks.py --tasks cliff taxi --seeds 30
+
+Writes outputs/standard_tasks/{results.json, curves_<task>.png} and says so.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+
+import gymnasium as gym
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+
+from qirl_envs.tabular import evaluate_policy, mdp_from_gymnasium, value_iteration  # noqa: E402
+from qirl_torch import Hyperparameters, QLearning, TabularLearner, TDControl  # noqa: E402
+from qirl_torch.configs import CONFIGURATIONS, config_hyperparameters, make_qirl  # noqa: E402
+from qirl_torch.evaluation import proportion_ci  # noqa: E402
+
+#: (gymnasium id, make kwargs, episodes per learner, max episode steps)
+TASKS = {
+    "cliff": ("CliffWalking-v1", {}, 2000, 200),
+    "taxi": ("Taxi-v4", {}, 5000, 200),
+    "fl4": ("FrozenLake-v1", {"is_slippery": False}, 2000, 100),
+    "fl4s": ("FrozenLake-v1", {"is_slippery": True}, 5000, 100),
+    "fl8": ("FrozenLake-v1", {"map_name": "8x8", "is_slippery": False}, 3000, 200),
+    "fl8s": ("FrozenLake-v1", {"map_name": "8x8", "is_slippery": True}, 10000, 200),
+}
+BASELINES = ("td-epsilon", "td-boltzmann", "q-epsilon", "q-boltzmann")
+ETAS = (0.01, 0.05, 0.1, 0.2, 0.5)
+GAMMA = 0.99
+
+
+def load_task(name: str):
+    """(mdp, initial-state probabilities numpy [S], episodes, max episode steps)."""
+    gym_id, kwargs, episodes, max_steps = TASKS[name]
+    env = gym.make(gym_id, **kwargs).unwrapped
+    mdp = mdp_from_gymnasium(env.P, env.observation_space.n, env.action_space.n)
+    return mdp, np.asarray(env.initial_state_distrib, dtype=np.float64), episodes, max_steps
+
+
+def make_method(name: str, mdp):
+    if name in BASELINES:
+        kind, selection = name.split("-")
+        selection = "epsilon_greedy" if selection == "epsilon" else "boltzmann"
+        return TDControl(mdp, selection) if kind == "td" else QLearning(mdp.action_mask, selection)
+    return make_qirl(name)
+
+
+def run_method(mdp, starts_p, method: str, etas, seeds: int, episodes: int, max_steps: int, segment: int, seed: int):
+    """Train len(etas) x seeds learners; return per-learner final values and the curve."""
+    rng = np.random.default_rng(seed)
+    B = len(etas) * seeds
+    starts = torch.from_numpy(rng.choice(len(starts_p), size=B, p=starts_p)).to(torch.int64)
+    eta = torch.tensor(etas, dtype=torch.float64).repeat_interleave(seeds)
+    extra = config_hyperparameters(method) if method in CONFIGURATIONS else {}
+    hp = Hyperparameters.create(B, eta=eta, gamma=GAMMA, seed=torch.arange(B) + 1000 * seed, start_state=starts,
+                                epsilon=0.1, temperature=1.0, **extra)
+    learner = TabularLearner(mdp, make_method(method, mdp), hp, episodes, max_steps)
+    v_star = value_iteration(mdp, GAMMA)[0][starts]
+    curve = []
+
+    def evaluate():
+        v = evaluate_policy(mdp, learner.greedy_actions(), GAMMA)[torch.arange(B), starts]
+        close = ((v - v_star).abs() <= 0.1 * v_star.abs() + 1e-9)
+        optimal = ((v_star - v) <= 1e-6 * v_star.abs().clamp_min(1e-9))
+        return v, close, optimal
+
+    t0 = time.perf_counter()
+    while not bool(learner.state["finished"].all()):
+        learner.run(max_steps=segment)
+        _, close, _ = evaluate()
+        curve.append((float(learner.state["episode"].float().mean()), float(close.double().mean())))
+    v, close, optimal = evaluate()
+    return dict(eta=eta.tolist(), value=v.tolist(), v_star=v_star.tolist(), close=close.tolist(),
+                optimal=optimal.tolist(), curve=curve, backend=learner.backend, seconds=time.perf_counter() - t0)
+
+
+def summarise(runs: dict, etas) -> list[dict]:
+    rows = []
+    for method, r in runs.items():
+        eta = np.array(r["eta"])
+        for e in list(etas) + ["all"]:
+            sel = np.ones_like(eta, dtype=bool) if e == "all" else np.isclose(eta, e)
+            n = int(sel.sum())
+            for metric in ("optimal", "close"):
+                k = int(np.array(r[metric])[sel].sum())
+                p, lo, hi = proportion_ci(k, n)
+                rows.append(dict(method=method, eta=e, metric=metric, p=p, lo=lo, hi=hi, n=n))
+    return rows
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--tasks", nargs="+", default=list(TASKS), choices=list(TASKS))
+    ap.add_argument("--methods", nargs="+", default=list(CONFIGURATIONS) + list(BASELINES))
+    ap.add_argument("--etas", nargs="+", type=float, default=list(ETAS))
+    ap.add_argument("--seeds", type=int, default=30)
+    ap.add_argument("--episodes-scale", type=float, default=1.0, help="multiply every task's episode budget")
+    ap.add_argument("--segment", type=int, default=2000, help="lockstep steps between curve evaluations")
+    ap.add_argument("--quick", action="store_true", help="two tasks, three methods, 4 seeds, 10 %% of the episodes")
+    ap.add_argument("--out", default=os.path.join("outputs", "standard_tasks"))
+    args = ap.parse_args()
+    if args.quick:
+        args.tasks, args.methods, args.seeds, args.etas, args.episodes_scale = (
+            ["cliff", "fl4"], ["matched+shrink", "judged", "q-epsilon"], 4, [0.1, 0.5], 0.1)
+    os.makedirs(args.out, exist_ok=True)
+    results = {}
+    for task in args.tasks:
+        mdp, starts_p, episodes, max_steps = load_task(task)
+        episodes = max(1, int(episodes * args.episodes_scale))
+        runs = {}
+        for method in args.methods:
+            r = run_method(mdp, starts_p, method, args.etas, args.seeds, episodes, max_steps, args.segment, seed=0)
+            runs[method] = r
+            print(f"{task:6s} {method:15s} optimal {np.mean(r['optimal']):.3f} within10% {np.mean(r['close']):.3f} "
+                  f"({r['backend']}, {r['seconds']:.1f} s)", flush=True)
+        results[task] = dict(episodes=episodes, max_steps=max_steps, runs=runs, summary=summarise(runs, args.etas))
+        fig, ax = plt.subplots(figsize=(6, 4))
+        for method, r in runs.items():
+            x, y = zip(*r["curve"]) if r["curve"] else ((), ())
+            ax.plot(x, y, label=method)
+        ax.set(xlabel="episodes (mean over learners)", ylabel="fraction within 10 % of V*", title=task, ylim=(-0.02, 1.02))
+        ax.legend(fontsize=7)
+        fig.tight_layout()
+        path = os.path.join(args.out, f"curves_{task}.png")
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        print(f"wrote {path}")
+    path = os.path.join(args.out, "results.json")
+    with open(path, "w") as fh:
+        json.dump(dict(args=vars(args), gamma=GAMMA, results=results), fh)
+    print(f"wrote {path}")
+
+
+if __name__ == "__main__":
+    main()
