@@ -125,3 +125,22 @@ def test_bad_arguments():
     wider = torch.ones_like(mdp.action_mask)
     with pytest.raises(ValueError, match=r"JudgedQiRL.action_mask\[0, 2\] is True but the MDP has no action 2"):
         TabularLearner(mdp, JudgedQiRL(0.5, wider), Hyperparameters.create(1), 3)
+
+
+def test_runs_in_the_torchrl_collector_path_as_the_learner_does():
+    """LearnerTables builds amplitudes and q for it; one-step batches give the learner's tables."""
+    from qirl_envs import TabularEnv
+    from qirl_torch.torchrl import LearnerTables, TabularUpdate, make_collector, qirl_policy
+
+    mdp, B, steps = small_chain(), 4, 40
+    hp = Hyperparameters.create(B, seed=torch.arange(B), eta=0.3, epsilon=0.2)
+    env = TabularEnv(mdp, B, start_states=hp.start_state, max_episode_steps=15)
+    tables = LearnerTables(make_qirl("judged"), env.mdp.action_mask, num_learners=B)
+    policy, update = qirl_policy(tables, hp, env=env), TabularUpdate(tables, hp)
+    learner = TabularLearner(mdp, make_qirl("judged"), hp, num_episodes=10**4, max_episode_steps=15)
+    for batch in make_collector(env, policy, frames_per_batch=B, total_frames=B * steps):
+        info = learner.step()
+        assert torch.equal(batch["action"][:, 0], info["action"])
+        update(batch)
+    for key, value in learner.tables.items():
+        assert torch.equal(tables.core_tables()[key], value), key
