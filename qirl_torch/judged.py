@@ -30,6 +30,9 @@ The greedy policy is the most probable action (as for every QiRL configuration);
 visited since Q's ranking last changed it is argmax Q.
 
 Tables: ``amplitudes`` complex ``[B, S, A]``, ``q`` real ``[B, S, A]`` (``values`` is not used).
+Backends: this readable code (the oracle) and the native C kernel (``reinforce_judged`` in
+``backends/native_kernel.c``, tested against it); the fused step does not know it, so on a GPU or
+with complex128 tables it runs readable.
 """
 
 from __future__ import annotations

@@ -71,10 +71,10 @@ def choose_backend(algorithm, batch_size: int, device, num_episodes: int = 1, na
     ``COMPILE_MIN_WORK`` learner-episodes from ``COMPILE_MIN_BATCH`` learners up when
     ``torch.compile`` works (it pays for its compilation only then), else ``"fused"``, the
     bit-exact fast path. Algorithms the fused step does not know take ``"readable"``."""
-    if not supports(algorithm):
-        return "readable"
     if native_ok:
         return "native"
+    if not supports(algorithm):
+        return "readable"
     if batch_size * num_episodes >= COMPILE_MIN_WORK and batch_size >= COMPILE_MIN_BATCH and compile_available():
         return "compiled"
     return "fused"
@@ -181,7 +181,8 @@ class TabularLearner:
                                  "(see qirl_torch.backends.native.supports_learner); use 'fused' or 'auto'")
             if not native.available():
                 warnings.warn("the native backend cannot be built here (no C compiler?); running 'fused'", RuntimeWarning)
-                return "fused"
+                return "fused" if supports(self.algorithm) else "readable"
+            return "native"
         if not supports(self.algorithm):
             return "readable"
         return backend

@@ -74,7 +74,8 @@ def cases(draw):
     K = draw(st.integers(1, 3))
     mdp = random_mdp(S, A, K, seed=draw(st.integers(0, 50))) if draw(st.booleans()) else small_chain(S)
     S, A, K = mdp.num_states, mdp.num_actions, mdp.num_outcomes
-    alg = draw(st.sampled_from(["paper", "paper+cap", "matched", "matched+shrink", "td", "td-boltzmann", "q", "q-boltzmann"]))
+    alg = draw(st.sampled_from(["paper", "paper+cap", "matched", "matched+shrink", "judged", "td", "td-boltzmann", "q",
+                                "q-boltzmann"]))
     B = draw(st.sampled_from([1, 3, 40]))
     hp_kw = dict(eta=draw(st.sampled_from([0.05, 0.5, 1.0])), k=draw(st.sampled_from([0.0, 0.01, 1.0])),
                  gamma=draw(st.sampled_from([0.0, 0.9, 1.0])), epsilon=0.2)

@@ -74,7 +74,7 @@ def test_learner_equals_a_plain_loop(kappa):
     mdp = small_chain()
     hp = Hyperparameters.create(1, eta=0.3, gamma=0.9, epsilon=0.2, seed=3)
     lr = TabularLearner(mdp, JudgedQiRL(kappa, dtype=torch.complex128), hp, 6, 15, value_dtype=torch.float64)
-    assert lr.backend == "readable"  # no fast path knows it (yet)
+    assert lr.backend == "readable"  # complex128: neither fast path knows it
     actions = []
     while not bool(lr.state["finished"].all()):
         actions.append(int(lr.step()["action"][0]))
@@ -144,3 +144,21 @@ def test_runs_in_the_torchrl_collector_path_as_the_learner_does():
         update(batch)
     for key, value in learner.tables.items():
         assert torch.equal(tables.core_tables()[key], value), key
+
+
+@pytest.mark.parametrize("name", ["judged", "judged-fast"])
+@pytest.mark.parametrize("make_mdp", [small_chain, lambda: random_mdp(seed=2), lambda: random_mdp(10, 4, 3, seed=7)])
+def test_native_kernel_matches_the_readable_path(name, make_mdp):
+    """The C kernel's reinforce_judged against the readable JudgedQiRL: same records, tables to 1e-6;
+    "auto" takes the kernel."""
+    mdp = make_mdp()
+    hp = Hyperparameters.create(16, seed=torch.arange(16), eta=torch.linspace(0.05, 0.5, 16), epsilon=0.1,
+                                gamma=0.95)
+    a = TabularLearner(mdp, make_qirl(name), hp, 8, 30, backend="readable").run()
+    native = TabularLearner(mdp, make_qirl(name), hp, 8, 30)
+    assert native.backend == "native"
+    b = native.run()
+    for key in ("steps", "returns", "success", "episodes_done"):
+        assert torch.equal(getattr(a, key), getattr(b, key)), key
+    for key in a.tables:
+        torch.testing.assert_close(a.tables[key], b.tables[key], atol=1e-6, rtol=0, msg=key)

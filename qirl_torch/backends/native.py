@@ -16,7 +16,8 @@ path. Like every backend, learner b's result does not depend on the batch it run
 Supported (:func:`supports`): QiRL with :class:`~qirl_torch.schedules.PaperSchedule` or
 :class:`~qirl_torch.schedules.TruncatedSchedule`, wrapped in any of :class:`GroverCap` and
 :class:`MaxClamp`, any per-learner phases; ``configs.MatchedQiRL`` with the fused step's schedules
-(all named configurations); TDControl and QLearning (epsilon-greedy or Boltzmann). Tables of the
+(all matched configurations); :class:`~qirl_torch.judged.JudgedQiRL` (the "judged" configurations);
+TDControl and QLearning (epsilon-greedy or Boltzmann). Tables of the
 default dtypes (complex64 amplitudes, float32 values and Q) on the CPU, at most 64 actions and
 outcomes. Anything else runs on the other backends.
 
@@ -52,6 +53,7 @@ from .. import rng
 from .fused import is_matched
 from .fused import supports as fast_supports
 from ..phase_matching import DEFAULT_MAX_ITERATIONS, SignedTargetSchedule
+from ..judged import JudgedQiRL
 from ..qirl import QiRL
 from ..schedules import GroverCap, MaxClamp, PaperSchedule, TruncatedSchedule
 
@@ -61,7 +63,7 @@ MAX_WRAPPERS = 4
 #: Learners per task of the thread pool (small enough to balance learners of very different lengths).
 CHUNK = 32
 
-_ALG = {"qirl": 0, "matched": 1, "td": 2, "q": 3}
+_ALG = {"qirl": 0, "matched": 1, "td": 2, "q": 3, "judged": 4}
 #: Kernel errors (native_kernel.c's NATIVE_ERRORS) found during a step, where the learner's state is named.
 _STEP_ERRORS = ("ERR_NO_ACTION", "ERR_ACTION", "ERR_ACTION_MASKED", "ERR_NO_OUTCOME", "ERR_NEXT_STATE", "ERR_ZERO_ROW")
 _i64, _f64, _ptr = ctypes.c_int64, ctypes.c_double, ctypes.c_void_p
@@ -392,7 +394,10 @@ def _schedule_code(schedule) -> tuple[int, list] | None:
 def supports(algorithm) -> bool:
     """Whether the native kernel knows ``algorithm``: what the fused step knows
     (:func:`qirl_torch.backends.fused.supports`), QiRL with complex64 tables, and for the paper's rule a
-    schedule built from the Paper/Truncated schedules, GroverCap and MaxClamp."""
+    schedule built from the Paper/Truncated schedules, GroverCap and MaxClamp; JudgedQiRL with
+    complex64 tables."""
+    if type(algorithm) is JudgedQiRL:
+        return algorithm.dtype == torch.complex64
     if not fast_supports(algorithm):
         return False
     if isinstance(algorithm, QiRL):  # MatchedQiRL included
@@ -417,7 +422,7 @@ def supports_learner(learner) -> bool:
             return False
         if not torch.equal(_transition_terminated(alg.mdp).cpu(), _transition_terminated(mdp)):
             return False
-    if isinstance(alg, QLearning) and alg.action_mask.shape != mdp.action_mask.shape:
+    if isinstance(alg, (QLearning, JudgedQiRL)) and (alg.action_mask is None or alg.action_mask.shape != mdp.action_mask.shape):
         return False
     return all(t.dtype in (torch.float32, torch.complex64) for t in learner.tables.values())
 
@@ -469,7 +474,7 @@ class NativeRunner:
         job.S, job.A, job.K = mdp.num_states, mdp.num_actions, mdp.num_outcomes
         job.E, job.max_episode_steps = learner.num_episodes, learner.max_episode_steps
         # the baselines select over their own action sets (QLearning's mask, TDControl's model)
-        select_mask = alg.action_mask if isinstance(alg, QLearning) else mdp.action_mask
+        select_mask = alg.action_mask if isinstance(alg, (QLearning, JudgedQiRL)) else mdp.action_mask
         S, A, K = mdp.num_states, mdp.num_actions, mdp.num_outcomes
         for name, t, dtype, shape in (
                 ("next_state", mdp.next_state, torch.int64, (S, A, K)), ("probs", mdp.probs, torch.float32, (S, A, K)),
@@ -477,7 +482,10 @@ class NativeRunner:
                 ("terminated", _transition_terminated(mdp), torch.uint8, (S, A, K)),
                 ("goal", learner.goal_states, torch.uint8, (S,))):
             setattr(job, name, self._ptr(_check_buffer(_c(t, dtype), f"mdp.{name}", dtype, shape)))
-        if is_matched(alg):
+        if isinstance(alg, JudgedQiRL):
+            job.algorithm = _ALG["judged"]
+            job.kappa_up, job.max_iterations = alg.kappa, DEFAULT_MAX_ITERATIONS
+        elif is_matched(alg):
             job.algorithm = _ALG["matched"]
             ts = alg.target_schedule
             signed = isinstance(ts, SignedTargetSchedule)
@@ -522,7 +530,7 @@ class NativeRunner:
         tables, st = lr.tables, lr.state
         B, E, S, A = lr.hp.batch_size, lr.num_episodes, lr.mdp.num_states, lr.mdp.num_actions
         needs = {_ALG["qirl"]: ("amplitudes", "values"), _ALG["matched"]: ("amplitudes", "values"),
-                 _ALG["td"]: ("values",), _ALG["q"]: ("q",)}[job.algorithm]
+                 _ALG["td"]: ("values",), _ALG["q"]: ("q",), _ALG["judged"]: ("amplitudes", "q")}[job.algorithm]
         layout = {"amplitudes": (torch.complex64, (B, S, A)), "values": (torch.float32, (B, S)),
                   "q": (torch.float32, (B, S, A))}
         for name in ("amplitudes", "values", "q"):

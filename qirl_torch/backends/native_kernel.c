@@ -33,7 +33,7 @@
 #define UNBOUNDED 2147483647LL
 #define ROUNDING_TOLERANCE 1e-6
 
-enum { ALG_QIRL = 0, ALG_MATCHED = 1, ALG_TD = 2, ALG_Q = 3 };
+enum { ALG_QIRL = 0, ALG_MATCHED = 1, ALG_TD = 2, ALG_Q = 3, ALG_JUDGED = 4 };
 enum { SEL_EPSILON = 0, SEL_BOLTZMANN = 1 };
 enum { SCHED_PAPER = 0, SCHED_TRUNCATED = 1 };
 enum { WRAP_CAP = 0, WRAP_CLAMP = 1 };
@@ -285,6 +285,25 @@ static int64_t amplify_row(float *row, const float *power, int64_t A, int64_t ac
     return scale_row(row, A, good, (float)f_g.re, (float)f_g.im, (float)f_b.re, (float)f_b.im);
 }
 
+static int64_t amplify_set_to(const Job *j, float *row, const float *power, const uint8_t *good, double t);
+
+/* phase_matching._match_to on one row: the probability of the set ``good`` to t (shrinking it is
+   amplifying its complement to 1 - t), good modified in place */
+static int64_t match_set_to(const Job *j, float *row, const float *power, uint8_t *good, double t) {
+    int64_t A = j->A;
+    float total = 0.0f, in_set = 0.0f;
+    for (int64_t a = 0; a < A; a++) {
+        total += power[a];
+        in_set += good[a] ? power[a] : 0.0f;
+    }
+    double gc = (double)(in_set / total);
+    if (t < gc) {
+        for (int64_t a = 0; a < A; a++) good[a] = !good[a];
+        t = 1 - t;
+    }
+    return amplify_set_to(j, row, power, good, t);
+}
+
 /* configs.MatchedQiRL.reinforce (fast.matched_real): target probability, optional shrinking */
 static int64_t reinforce_matched(const Job *j, float *row, const float *power, int64_t action, float reward,
                                  float next_value, float prob, double k) {
@@ -295,15 +314,37 @@ static int64_t reinforce_matched(const Job *j, float *row, const float *power, i
     t = clampd(t, 0.0, 1.0);
     uint8_t good[MAX_ACTIONS];
     for (int64_t a = 0; a < A; a++) good[a] = a == action;
-    if (j->shrink) { /* shrinking a is amplifying its complement to 1 - t */
-        float total = 0.0f;
-        for (int64_t a = 0; a < A; a++) total += power[a];
-        double gc = (double)(power[action] / total);
-        if (t < gc) {
-            for (int64_t a = 0; a < A; a++) good[a] = !good[a];
-            t = 1 - t;
-        }
+    if (j->shrink) return match_set_to(j, row, power, good, t);
+    return amplify_set_to(j, row, power, good, t);
+}
+
+/* judged.JudgedQiRL's amplification, after the Q update of (s, action): the greedy set G of
+   Q(s, .) over A(s) to g + kappa (T - g), T = (1 - eps) + eps |G| / |A(s)| (kappa in kappa_up) */
+static int64_t reinforce_judged(const Job *j, float *row, const float *power, const float *qrow, const uint8_t *mask,
+                                double eps) {
+    int64_t A = j->A, n_valid = 0, n_greedy = 0;
+    double best = -INFINITY;
+    for (int64_t a = 0; a < A; a++)
+        if (mask[a] && (double)qrow[a] > best) best = (double)qrow[a];
+    uint8_t good[MAX_ACTIONS];
+    float total = 0.0f, in_set = 0.0f;
+    for (int64_t a = 0; a < A; a++) {
+        good[a] = mask[a] && (double)qrow[a] >= best;
+        n_valid += mask[a];
+        n_greedy += good[a];
+        total += power[a];
+        in_set += good[a] ? power[a] : 0.0f;
     }
+    double target_set = (1 - eps) + eps * (double)n_greedy / (double)n_valid;
+    double g = (double)in_set / (double)total;
+    double t = clampd(g + j->kappa_up * (target_set - g), 0.0, 1.0);
+    return match_set_to(j, row, power, good, t);
+}
+
+/* phase_matching._amplify_set_to on one row: the set ``good`` from g to t > g by Grover steps and
+   one phase-matched step (nothing where g = 0 or t <= g) */
+static int64_t amplify_set_to(const Job *j, float *row, const float *power, const uint8_t *good, double t) {
+    int64_t A = j->A;
     double g, b;
     good_probability(power, good, A, &g, &b);
     if (!(g > 0 && t > g)) return NATIVE_OK;
@@ -394,7 +435,7 @@ static int64_t run_learner(const Job *j, int64_t bi) {
         float power[MAX_ACTIONS], qrow[MAX_ACTIONS], reward, delta;
         float *row = amp ? amp + s * A * 2 : 0;
         /* act */
-        if (j->algorithm == ALG_QIRL || j->algorithm == ALG_MATCHED) {
+        if (j->algorithm == ALG_QIRL || j->algorithm == ALG_MATCHED || j->algorithm == ALG_JUDGED) {
             double p[MAX_ACTIONS];
             for (int64_t a = 0; a < A; a++) {
                 power[a] = row[2 * a] * row[2 * a] + row[2 * a + 1] * row[2 * a + 1];
@@ -419,7 +460,7 @@ static int64_t run_learner(const Job *j, int64_t bi) {
                        &terminated, &bad);
         if (UNLIKELY(err)) break;
         /* update */
-        if (j->algorithm == ALG_Q) {
+        if (j->algorithm == ALG_Q || j->algorithm == ALG_JUDGED) {
             float q_next = -INFINITY;
             for (int64_t a = 0; a < A; a++)
                 if (j->action_mask[next * A + a] && Q[next * A + a] > q_next) q_next = Q[next * A + a];
@@ -428,6 +469,13 @@ static int64_t run_learner(const Job *j, int64_t bi) {
             float td = reward + gamma * q_next - q_sa;
             delta = eta * td;
             Q[s * A + action] = q_sa + delta;
+            if (j->algorithm == ALG_JUDGED) {
+                err = reinforce_judged(j, row, power, Q + s * A, j->action_mask + s * A, j->epsilon[bi]);
+                if (UNLIKELY(err)) { /* the row is untouched: undo the Q step too */
+                    Q[s * A + action] = q_sa, bad = s;
+                    break;
+                }
+            }
         } else { /* TD(0) on V (value.td0_update_) */
             float v = V[s], v_next = terminated ? 0.0f : V[next];
             float td = reward + gamma * v_next - v;
