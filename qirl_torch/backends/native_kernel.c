@@ -285,7 +285,7 @@ static int64_t amplify_row(float *row, const float *power, int64_t A, int64_t ac
     return scale_row(row, A, good, (float)f_g.re, (float)f_g.im, (float)f_b.re, (float)f_b.im);
 }
 
-static int64_t amplify_set_to(const Job *j, float *row, const float *power, const uint8_t *good, double t);
+static inline int64_t amplify_set_to(const Job *j, float *row, const float *power, const uint8_t *good, double t);
 
 /* phase_matching._match_to on one row: the probability of the set ``good`` to t (shrinking it is
    amplifying its complement to 1 - t), good modified in place */
@@ -314,7 +314,15 @@ static int64_t reinforce_matched(const Job *j, float *row, const float *power, i
     t = clampd(t, 0.0, 1.0);
     uint8_t good[MAX_ACTIONS];
     for (int64_t a = 0; a < A; a++) good[a] = a == action;
-    if (j->shrink) return match_set_to(j, row, power, good, t);
+    if (j->shrink) { /* shrinking a is amplifying its complement to 1 - t (match_set_to for one action) */
+        float total = 0.0f;
+        for (int64_t a = 0; a < A; a++) total += power[a];
+        double gc = (double)(power[action] / total);
+        if (t < gc) {
+            for (int64_t a = 0; a < A; a++) good[a] = !good[a];
+            t = 1 - t;
+        }
+    }
     return amplify_set_to(j, row, power, good, t);
 }
 
@@ -343,7 +351,7 @@ static int64_t reinforce_judged(const Job *j, float *row, const float *power, co
 
 /* phase_matching._amplify_set_to on one row: the set ``good`` from g to t > g by Grover steps and
    one phase-matched step (nothing where g = 0 or t <= g) */
-static int64_t amplify_set_to(const Job *j, float *row, const float *power, const uint8_t *good, double t) {
+static inline int64_t amplify_set_to(const Job *j, float *row, const float *power, const uint8_t *good, double t) {
     int64_t A = j->A;
     double g, b;
     good_probability(power, good, A, &g, &b);
