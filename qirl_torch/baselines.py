@@ -148,14 +148,22 @@ class QLearning:
         return torch.where(self.action_mask, tables["q"], -torch.inf).argmax(-1)
 
     def update(self, tables, hp, obs, action, reward, next_obs, terminated, active=None) -> dict:
-        q = tables["q"]
-        rows = torch.arange(obs.shape[0], device=obs.device)
-        q_next = torch.where(self.action_mask[next_obs], q[rows, next_obs], -torch.inf).amax(-1)
-        q_next = torch.where(terminated, 0.0, q_next)
-        q_sa = q[rows, obs, action]
-        td_error = reward.to(q.dtype) + hp.gamma.to(q.dtype) * q_next - q_sa
-        delta = hp.eta.to(q.dtype) * td_error
-        if active is not None:
-            delta = torch.where(active, delta, 0.0)
-        q[rows, obs, action] = q_sa + delta
+        td_error, delta = q_learning_update_(tables["q"], self.action_mask, hp, obs, action, reward, next_obs,
+                                             terminated, active)
         return {"td_error": td_error, "delta_v": delta}
+
+
+def q_learning_update_(q, action_mask, hp, obs, action, reward, next_obs, terminated, active=None):
+    """Watkins' update of ``q`` ``[B, S, A]`` in place, max over ``action_mask`` ``[S, A]``, 0 after a
+    terminated transition; ``obs``, ``action``, ``next_obs`` int64 ``[B]``, ``reward`` ``[B]``,
+    ``terminated``/``active`` bool ``[B]``. Returns ``(td_error, delta)``, each ``[B]``."""
+    rows = torch.arange(obs.shape[0], device=obs.device)
+    q_next = torch.where(action_mask[next_obs], q[rows, next_obs], -torch.inf).amax(-1)
+    q_next = torch.where(terminated, 0.0, q_next)
+    q_sa = q[rows, obs, action]
+    td_error = reward.to(q.dtype) + hp.gamma.to(q.dtype) * q_next - q_sa
+    delta = hp.eta.to(q.dtype) * td_error
+    if active is not None:
+        delta = torch.where(active, delta, 0.0)
+    q[rows, obs, action] = q_sa + delta
+    return td_error, delta

@@ -127,4 +127,21 @@ def require(sd: dict, key: str, kind, path_or_what: str):
     return value
 
 
-__all__ = ["CheckpointError", "read_checkpoint", "require", "write_checkpoint"]
+def tensor_copies(sd: dict, group: str, device, what: str) -> dict:
+    """Contiguous copies on ``device`` of the tensors of ``sd[group]`` (a dict; other values are
+    passed through for the loader's checks to name), so a loader checks copies before assigning."""
+    return {key: t.to(device).clone(memory_format=torch.contiguous_format)
+            if isinstance(t, torch.Tensor) and t.device.type != "meta" else t
+            for key, t in require(sd, group, dict, what).items()}
+
+
+def require_same_hparams(sd: dict, hp, what: str, owner: str) -> None:
+    """``sd["hparams"]`` equals ``hp.state_dict()`` entry by entry, else :class:`CheckpointError`."""
+    saved = require(sd, "hparams", dict, what)
+    for key, value in hp.state_dict().items():
+        got = saved.get(key)
+        if not isinstance(got, torch.Tensor) or got.shape != value.shape or not torch.equal(got.to(value.device), value):
+            raise CheckpointError(f"{what} hyperparameter {key!r} differs from this {owner}'s")
+
+
+__all__ = ["CheckpointError", "read_checkpoint", "require", "require_same_hparams", "tensor_copies", "write_checkpoint"]

@@ -37,7 +37,8 @@ from dataclasses import dataclass
 import torch
 
 from . import rng
-from .checkpoint_io import CheckpointError, read_checkpoint, require, write_checkpoint
+from .checkpoint_io import (CheckpointError, read_checkpoint, require, require_same_hparams, tensor_copies,
+                            write_checkpoint)
 from .hyperparameters import Hyperparameters
 from .validation import MAX_COUNT, check_learner_state, check_tables, specs
 
@@ -254,21 +255,13 @@ class EnvRunner:
         if require(sd, "algorithm", str, what) != self.algorithm.name or require(sd, "num_episodes", int, what) != self.num_episodes:
             raise CheckpointError(f"checkpoint is for {sd['algorithm']!r} with {sd['num_episodes']} episodes, this runner "
                                   f"runs {self.algorithm.name!r} with {self.num_episodes}")
-        copies = {}
-        for group in ("tables", "state"):
-            entries = require(sd, group, dict, what)
-            copies[group] = {key: t.to(self.device).clone(memory_format=torch.contiguous_format)
-                             if isinstance(t, torch.Tensor) else t for key, t in entries.items()}
+        copies = {group: tensor_copies(sd, group, self.device, what) for group in ("tables", "state")}
         check_tables(copies["tables"], self._table_specs, self.action_mask, f"{what}.tables")
         terminal = torch.zeros(self.num_states, dtype=torch.bool, device=self.device)  # the env decides
         check_learner_state(copies["state"], self._state_specs, num_states=self.num_states,
                             num_episodes=self.num_episodes, max_episode_steps=MAX_COUNT, terminal=terminal,
                             where=f"{what}.state")
-        hparams = require(sd, "hparams", dict, what)
-        for key, value in self.hp.state_dict().items():
-            got = hparams.get(key)
-            if not isinstance(got, torch.Tensor) or got.shape != value.shape or not torch.equal(got.to(value.device), value):
-                raise CheckpointError(f"checkpoint hyperparameter {key!r} differs from this runner's")
+        require_same_hparams(sd, self.hp, what, "runner")
         for group, target in (("tables", self.tables), ("state", self.state)):
             for key, value in copies[group].items():
                 target[key].copy_(value)

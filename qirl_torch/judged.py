@@ -40,7 +40,7 @@ from __future__ import annotations
 import torch
 
 from .amplitudes import probabilities
-from .baselines import _greedy_set
+from .baselines import _greedy_set, q_learning_update_
 from .hyperparameters import Hyperparameters
 from .phase_matching import DEFAULT_MAX_ITERATIONS, _match_to
 from .qirl import QiRL
@@ -90,17 +90,9 @@ class JudgedQiRL(QiRL):
         ``obs``, ``action``, ``next_obs`` int64 ``[B]``; ``reward`` ``[B]``; ``terminated`` bool
         ``[B]``; ``active`` bool ``[B]`` or None (inactive learners untouched). Returns
         ``{"td_error", "delta_v", "prob", "target"}``, each ``[B]`` (``delta_v``: the Q change)."""
-        q, amps = tables["q"], tables["amplitudes"]
+        q, amps, mask = tables["q"], tables["amplitudes"], self.action_mask
+        td_error, delta = q_learning_update_(q, mask, hp, obs, action, reward, next_obs, terminated, active)
         rows = torch.arange(obs.shape[0], device=obs.device)
-        mask = self.action_mask
-        q_next = torch.where(mask[next_obs], q[rows, next_obs], -torch.inf).amax(-1)
-        q_next = torch.where(terminated, 0.0, q_next)
-        q_sa = q[rows, obs, action]
-        td_error = reward.to(q.dtype) + hp.gamma.to(q.dtype) * q_next - q_sa
-        delta = hp.eta.to(q.dtype) * td_error
-        if active is not None:
-            delta = torch.where(active, delta, 0.0)
-        q.index_put_((rows, obs, action), q_sa + delta)
 
         before = amps[rows, obs]  # [B, A]
         power = probabilities(before)

@@ -36,7 +36,8 @@ from qirl_envs.tabular import validate_mdp
 
 from . import rng
 from .backends import native
-from .checkpoint_io import CheckpointError, read_checkpoint, require, write_checkpoint
+from .checkpoint_io import (CheckpointError, read_checkpoint, require, require_same_hparams, tensor_copies,
+                            write_checkpoint)
 from .backends.fused import FusedStep, compile_available, supports
 from .backends.fused import BACKENDS as _BATCHED_BACKENDS
 from .hyperparameters import Hyperparameters
@@ -360,17 +361,9 @@ class TabularLearner:
         for name, mine in (("num_episodes", self.num_episodes), ("max_episode_steps", self.max_episode_steps)):
             if require(sd, name, int, what) != mine:
                 raise CheckpointError(f"checkpoint has {name}={sd[name]}, this learner {mine}")
-        copies = {}
-        for group in ("tables", "state"):
-            entries = require(sd, group, dict, what)
-            copies[group] = {key: t.to(self.mdp.device).clone(memory_format=torch.contiguous_format)
-                             if isinstance(t, torch.Tensor) and t.device.type != "meta" else t for key, t in entries.items()}
+        copies = {group: tensor_copies(sd, group, self.mdp.device, what) for group in ("tables", "state")}
         check_learner(self, copies["tables"], copies["state"], where=what)
-        hparams = require(sd, "hparams", dict, what)
-        for key, value in self.hp.state_dict().items():
-            got = hparams.get(key)
-            if not isinstance(got, torch.Tensor) or got.shape != value.shape or not torch.equal(got.to(value.device), value):
-                raise CheckpointError(f"checkpoint hyperparameter {key!r} differs from this learner's")
+        require_same_hparams(sd, self.hp, what, "learner")
         for group, target in (("tables", self.tables), ("state", self.state)):
             for key, value in copies[group].items():
                 _assign(target, key, value)

@@ -21,6 +21,7 @@ import pytest
 import torch
 from conftest import random_mdp, small_chain
 from oracles import loop_learner, paper_schedule
+from test_native import assert_every_step_agrees
 from tensordict import TensorDict
 
 from qirl_envs import (MaskedRandomPolicy, TabularEnv, TabularMDP, deterministic_successors, deterministic_terminated,
@@ -225,19 +226,6 @@ def test_backends_match_readable_on_a_state_entered_both_ways(name, backend):
             assert successes > 0
         else:
             assert int(res.success.sum()) < successes  # fewer: terminations into 3 do not count
-
-
-def assert_every_step_agrees(ref, nat, steps):
-    """From the readable learner's state, one native step equals one readable step: state and
-    records exactly, tables to 1e-6."""
-    for _ in range(steps):
-        nat.load_state_dict(ref.state_dict())
-        ref.run(max_steps=1)
-        nat.run(max_steps=1)
-        for key in ("obs", "episode", "episode_steps", "steps", "returns", "success", "finished", "counter"):
-            assert torch.equal(ref.state[key], nat.state[key]), key
-        for key in ref.tables:
-            torch.testing.assert_close(ref.tables[key], nat.tables[key], atol=1e-6, rtol=0, msg=key)
 
 
 def _matched_reinforce(hp):
