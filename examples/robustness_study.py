@@ -34,11 +34,11 @@ import torch  # noqa: E402
 
 from qirl_envs import MARKOV58_GOAL, MARKOV58_STARTS, load_markov58, random_chain_graph  # noqa: E402
 from qirl_torch import Hyperparameters, QLearning, TDControl  # noqa: E402
-from qirl_torch.configs import make_qirl  # noqa: E402
+from qirl_torch.configs import CONFIGURATIONS, make_qirl  # noqa: E402
 from qirl_torch.evaluation import iqm_ci, proportion_ci  # noqa: E402
 from qirl_torch.study import run_study  # noqa: E402
 
-QIRL_METHODS = ("paper", "paper+cap", "matched", "matched+shrink", "matched-soft")
+QIRL_METHODS = CONFIGURATIONS
 BASELINES = ("td-egreedy", "td-boltzmann", "q-egreedy", "q-boltzmann")
 
 

@@ -14,6 +14,8 @@ docs/results-robustness.md.
 | ``"matched-soft"`` | as "matched" with kappa capped at 0.5, so no action is driven to probability exactly 1 | ours |
 | ``"judged"`` | Q-learning judges, the amplitudes choose: the greedy set of Q(s, .) is amplified (phase matching) a fraction kappa = 0.2 of the way to 1 - epsilon (1 - |G|/|A(s)|); offset- and scale-invariant, epsilon floor | ours (issue 12; :mod:`qirl_torch.judged`) |
 | ``"judged-fast"`` | as "judged" with kappa = 0.5 | ours |
+| ``"judged-action"`` | Q-learning judges; the chosen action is amplified or shrunk (phase matching) a fraction kappa = 0.2 of the way to its epsilon-greedy probability (1 - epsilon)[a in G]/|G| + epsilon/|A(s)|; offset- and scale-invariant, per-action floor epsilon/|A(s)| | ours (issue 12) |
+| ``"judged-action-fast"`` | as "judged-action" with kappa = 0.5 | ours |
 """
 
 from __future__ import annotations
@@ -62,7 +64,8 @@ class MatchedQiRL(QiRL):
         return out, (out != rows).any(-1).to(torch.int64)
 
 
-CONFIGURATIONS = ("paper", "paper+cap", "matched", "matched+shrink", "matched-soft", "judged", "judged-fast")
+CONFIGURATIONS = ("paper", "paper+cap", "matched", "matched+shrink", "matched-soft", "judged", "judged-fast",
+                  "judged-action", "judged-action-fast")
 
 #: The library's default configuration (the evidence is in docs/results-robustness.md).
 DEFAULT_CONFIGURATION = "matched+shrink"
@@ -80,10 +83,11 @@ def make_qirl(name: str = DEFAULT_CONFIGURATION, dtype: torch.dtype = torch.comp
         return MatchedQiRL(TargetProbabilitySchedule(kappa_max=0.5), dtype=dtype)
     if name == "matched+shrink":
         return MatchedQiRL(SignedTargetSchedule(kappa_max=1.0, shrink_kappa_max=0.5), shrink=True, dtype=dtype)
-    if name in ("judged", "judged-fast"):
+    if name.startswith("judged") and name in CONFIGURATIONS:
         from .judged import JudgedQiRL
 
-        return JudgedQiRL(kappa=0.2 if name == "judged" else 0.5, dtype=dtype)
+        return JudgedQiRL(kappa=0.5 if name.endswith("-fast") else 0.2, dtype=dtype,
+                          target="action" if name.startswith("judged-action") else "set")
     raise ValueError(f"unknown QiRL configuration {name!r}; known: {CONFIGURATIONS}")
 
 

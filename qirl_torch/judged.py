@@ -46,6 +46,9 @@ from .phase_matching import DEFAULT_MAX_ITERATIONS, _match_to
 from .qirl import QiRL
 
 
+TARGETS = ("set", "action")
+
+
 class JudgedQiRL(QiRL):
     """QiRL with Q-ranked, offset-invariant reinforcement (see the module docstring).
 
@@ -54,23 +57,30 @@ class JudgedQiRL(QiRL):
         action_mask: bool ``[S, A]``, A(s): the actions Q is maximised over; default the mask the
             tables are built with (:meth:`init_tables`, which the learners call with the MDP's).
         dtype: complex dtype of the amplitude table.
+        target: ``"set"``: the greedy set moves to its epsilon-greedy probability (step 3 (ii));
+            ``"action"``: the chosen action a moves a fraction kappa of the way to its own
+            epsilon-greedy probability (1 - epsilon) [a in G] / |G| + epsilon / |A(s)| (so in the
+            limit every action keeps epsilon / |A(s)|: a per-action floor).
     """
 
     name = "qirl_judged"
 
     def __init__(self, kappa: float = 0.2, action_mask: torch.Tensor | None = None,
-                 dtype: torch.dtype = torch.complex64):
+                 dtype: torch.dtype = torch.complex64, target: str = "set"):
         super().__init__(schedule=None, dtype=dtype)
         if action_mask is not None and (not isinstance(action_mask, torch.Tensor) or action_mask.dtype != torch.bool
                                         or action_mask.ndim != 2):
             raise TypeError(f"action_mask must be a bool [S, A] tensor, got {getattr(action_mask, 'dtype', type(action_mask))}")
         if isinstance(kappa, bool) or not isinstance(kappa, (int, float)) or not 0 < kappa <= 1:
             raise ValueError(f"kappa must lie in (0, 1], got {kappa!r}")
+        if target not in TARGETS:
+            raise ValueError(f"target must be one of {TARGETS}, got {target!r}")
         self.action_mask = action_mask
         self.kappa = float(kappa)
+        self.target = target
 
     def __repr__(self) -> str:
-        return f"JudgedQiRL(kappa={self.kappa}, dtype={self.dtype})"
+        return f"JudgedQiRL(kappa={self.kappa}, target={self.target!r}, dtype={self.dtype})"
 
     def init_tables(self, action_mask: torch.Tensor, batch_size: int, value_dtype=torch.float32) -> dict:
         """Uniform amplitudes over A(s), Q = 0: ``amplitudes`` ``[B, S, A]``, ``q`` ``[B, S, A]``.
@@ -101,10 +111,16 @@ class JudgedQiRL(QiRL):
         greedy = _greedy_set(q[rows, obs].to(torch.float64), valid)
         n_valid = valid.sum(-1).to(torch.float64)
         eps = hp.epsilon.to(torch.float64)
-        target_set = (1 - eps) + eps * greedy.sum(-1).to(torch.float64) / n_valid
-        g = torch.where(greedy, power, 0).sum(-1).to(torch.float64) / power.sum(-1).to(torch.float64)
-        target = (g + self.kappa * (target_set - g)).clamp(0, 1)
-        after = _match_to(before, greedy, target, DEFAULT_MAX_ITERATIONS)
+        n_greedy = greedy.sum(-1).to(torch.float64)
+        if self.target == "set":
+            moved = greedy
+            goal = (1 - eps) + eps * n_greedy / n_valid
+        else:  # the chosen action, to its epsilon-greedy probability
+            moved = torch.nn.functional.one_hot(action, power.shape[-1]).bool()
+            goal = torch.where(greedy.gather(-1, action.unsqueeze(-1)).squeeze(-1), (1 - eps) / n_greedy, 0.0) + eps / n_valid
+        g = torch.where(moved, power, 0).sum(-1).to(torch.float64) / power.sum(-1).to(torch.float64)
+        target = (g + self.kappa * (goal - g)).clamp(0, 1)
+        after = _match_to(before, moved, target, DEFAULT_MAX_ITERATIONS)
         if active is not None:
             after = torch.where(active.unsqueeze(-1), after, before)
         amps[rows, obs] = after

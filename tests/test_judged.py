@@ -39,7 +39,7 @@ def test_one_update_reaches_the_target_and_keeps_relative_amplitudes():
     assert (p[0] / p[2]).item() == pytest.approx(0.36 / (1 - 0.36 - 0.09), rel=1e-10)
 
 
-def _loop_oracle(mdp, hp_row, actions, kappa, E, M):
+def _loop_oracle(mdp, hp_row, actions, kappa, E, M, moved="set"):
     """Q-learning on the given action sequence and the target probabilities, in plain Python."""
     S, A = mdp.num_states, mdp.num_actions
     mask = mdp.action_mask.numpy()
@@ -55,7 +55,12 @@ def _loop_oracle(mdp, hp_row, actions, kappa, E, M):
         valid = [x for x in range(A) if mask[s, x]]
         best = max(Q[s, x] for x in valid)
         G = [x for x in valid if Q[s, x] >= best]
-        T = (1 - hp_row["epsilon"]) + hp_row["epsilon"] * len(G) / len(valid)
+        eps = hp_row["epsilon"]
+        if moved == "action":  # the chosen action alone, to its epsilon-greedy probability
+            T = (1 - eps) / len(G) * (a in G) + eps / len(valid)
+            G = [a]
+        else:
+            T = (1 - eps) + eps * len(G) / len(valid)
         g = sum(P[s, x] for x in G)
         target = g + kappa * (T - g)
         for x in valid:  # phase matching moves the set's probability and keeps ratios inside each part
@@ -69,17 +74,19 @@ def _loop_oracle(mdp, hp_row, actions, kappa, E, M):
     return Q, P
 
 
+@pytest.mark.parametrize("target", ["set", "action"])
 @pytest.mark.parametrize("kappa", [0.2, 1.0])
-def test_learner_equals_a_plain_loop(kappa):
+def test_learner_equals_a_plain_loop(kappa, target):
     mdp = small_chain()
     hp = Hyperparameters.create(1, eta=0.3, gamma=0.9, epsilon=0.2, seed=3)
-    lr = TabularLearner(mdp, JudgedQiRL(kappa, dtype=torch.complex128), hp, 6, 15, value_dtype=torch.float64)
+    lr = TabularLearner(mdp, JudgedQiRL(kappa, dtype=torch.complex128, target=target), hp, 6, 15,
+                        value_dtype=torch.float64)
     assert lr.backend == "readable"  # complex128: neither fast path knows it
     actions = []
     while not bool(lr.state["finished"].all()):
         actions.append(int(lr.step()["action"][0]))
     row = dict(eta=0.3, gamma=0.9, epsilon=0.2, start_state=0)
-    Q, P = _loop_oracle(mdp, row, actions, kappa, 6, 15)
+    Q, P = _loop_oracle(mdp, row, actions, kappa, 6, 15, target)
     np.testing.assert_allclose(lr.tables["q"][0].numpy(), Q, atol=1e-12)
     np.testing.assert_allclose(probabilities(lr.tables["amplitudes"][0]).numpy()[:-1], P[:-1], atol=1e-9)
 
@@ -146,7 +153,7 @@ def test_runs_in_the_torchrl_collector_path_as_the_learner_does():
         assert torch.equal(tables.core_tables()[key], value), key
 
 
-@pytest.mark.parametrize("name", ["judged", "judged-fast"])
+@pytest.mark.parametrize("name", ["judged", "judged-fast", "judged-action", "judged-action-fast"])
 @pytest.mark.parametrize("make_mdp", [small_chain, lambda: random_mdp(seed=2), lambda: random_mdp(10, 4, 3, seed=7)])
 def test_native_kernel_matches_the_readable_path(name, make_mdp):
     """The C kernel's reinforce_judged against the readable JudgedQiRL: same records, tables to 1e-6;

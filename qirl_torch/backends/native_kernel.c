@@ -38,6 +38,8 @@ enum { SEL_EPSILON = 0, SEL_BOLTZMANN = 1 };
 enum { SCHED_PAPER = 0, SCHED_TRUNCATED = 1 };
 enum { WRAP_CAP = 0, WRAP_CLAMP = 1 };
 enum { TARGET_UP = 0, TARGET_SIGNED = 1 };
+/* judged.JudgedQiRL's target (in target_kind): the greedy set's, or the chosen action's */
+enum { JUDGED_SET = 0, JUDGED_ACTION = 1 };
 
 /* The Job struct, defined once: JOB_FIELDS(F, ARR) lists every field in order as F(type, name) or
  * ARR(type, name, length). It declares the struct and produces the exported field names, offsets
@@ -326,10 +328,12 @@ static int64_t reinforce_matched(const Job *j, float *row, const float *power, i
     return amplify_set_to(j, row, power, good, t);
 }
 
-/* judged.JudgedQiRL's amplification, after the Q update of (s, action): the greedy set G of
-   Q(s, .) over A(s) to g + kappa (T - g), T = (1 - eps) + eps |G| / |A(s)| (kappa in kappa_up) */
+/* judged.JudgedQiRL's amplification, after the Q update of (s, action), kappa in kappa_up:
+   JUDGED_SET: the greedy set G of Q(s, .) over A(s) to g + kappa (T - g), T = (1 - eps) + eps |G| / |A(s)|;
+   JUDGED_ACTION: the chosen action to p + kappa (T_a - p), T_a its epsilon-greedy probability
+   (1 - eps) [a in G] / |G| + eps / |A(s)| */
 static int64_t reinforce_judged(const Job *j, float *row, const float *power, const float *qrow, const uint8_t *mask,
-                                double eps) {
+                                int64_t action, double eps) {
     int64_t A = j->A, n_valid = 0, n_greedy = 0;
     double best = -INFINITY;
     for (int64_t a = 0; a < A; a++)
@@ -342,6 +346,12 @@ static int64_t reinforce_judged(const Job *j, float *row, const float *power, co
         n_greedy += good[a];
         total += power[a];
         in_set += good[a] ? power[a] : 0.0f;
+    }
+    if (j->target_kind == JUDGED_ACTION) {
+        double t_a = (good[action] ? (1 - eps) / (double)n_greedy : 0.0) + eps / (double)n_valid;
+        double p = (double)power[action] / (double)total;
+        for (int64_t a = 0; a < A; a++) good[a] = a == action;
+        return match_set_to(j, row, power, good, clampd(p + j->kappa_up * (t_a - p), 0.0, 1.0));
     }
     double target_set = (1 - eps) + eps * (double)n_greedy / (double)n_valid;
     double g = (double)in_set / (double)total;
@@ -478,7 +488,7 @@ static int64_t run_learner(const Job *j, int64_t bi) {
             delta = eta * td;
             Q[s * A + action] = q_sa + delta;
             if (j->algorithm == ALG_JUDGED) {
-                err = reinforce_judged(j, row, power, Q + s * A, j->action_mask + s * A, j->epsilon[bi]);
+                err = reinforce_judged(j, row, power, Q + s * A, j->action_mask + s * A, action, j->epsilon[bi]);
                 if (UNLIKELY(err)) { /* the row is untouched: undo the Q step too */
                     Q[s * A + action] = q_sa, bad = s;
                     break;
