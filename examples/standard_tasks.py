@@ -37,7 +37,7 @@ import torch  # noqa: E402
 from qirl_envs.tabular import evaluate_policy, mdp_from_gymnasium, value_iteration  # noqa: E402
 from qirl_torch import Hyperparameters, QLearning, TabularLearner, TDControl  # noqa: E402
 from qirl_torch.configs import CONFIGURATIONS, config_hyperparameters, make_qirl  # noqa: E402
-from qirl_torch.evaluation import proportion_ci  # noqa: E402
+from qirl_torch.evaluation import mean_ci, proportion_ci  # noqa: E402
 
 #: (gymnasium id, make kwargs, episodes per learner, max episode steps)
 TASKS = {
@@ -80,7 +80,7 @@ def run_method(mdp, starts_p, method: str, etas, seeds: int, episodes: int, max_
                                 epsilon=0.1, temperature=1.0, **extra)
     learner = TabularLearner(mdp, make_method(method, mdp), hp, episodes, max_steps)
     v_star = value_iteration(mdp, GAMMA)[0][starts]
-    curve = []
+    curve, curve_values = [], []  # (mean episode, fraction within 10 %, mean value); per-learner values
 
     def evaluate():
         v = evaluate_policy(mdp, learner.greedy_actions(), GAMMA)[torch.arange(B), starts]
@@ -91,11 +91,13 @@ def run_method(mdp, starts_p, method: str, etas, seeds: int, episodes: int, max_
     t0 = time.perf_counter()
     while not bool(learner.state["finished"].all()):
         learner.run(max_steps=segment)
-        _, close, _ = evaluate()
-        curve.append((float(learner.state["episode"].float().mean()), float(close.double().mean())))
+        v, close, _ = evaluate()
+        curve.append((float(learner.state["episode"].float().mean()), float(close.double().mean()),
+                      float(v.double().mean())))
+        curve_values.append(v.tolist())
     v, close, optimal = evaluate()
     return dict(eta=eta.tolist(), value=v.tolist(), v_star=v_star.tolist(), close=close.tolist(),
-                optimal=optimal.tolist(), curve=curve, backend=learner.backend, seconds=time.perf_counter() - t0)
+                optimal=optimal.tolist(), curve=curve, curve_values=curve_values, backend=learner.backend, seconds=time.perf_counter() - t0)
 
 
 def summarise(runs: dict, etas) -> list[dict]:
@@ -105,10 +107,14 @@ def summarise(runs: dict, etas) -> list[dict]:
         for e in list(etas) + ["all"]:
             sel = np.ones_like(eta, dtype=bool) if e == "all" else np.isclose(eta, e)
             n = int(sel.sum())
-            for metric in ("optimal", "close"):
+            for metric in ("optimal", "close"):  # proportions: Wilson intervals (exact-ish at 0 and 1)
                 k = int(np.array(r[metric])[sel].sum())
                 p, lo, hi = proportion_ci(k, n)
                 rows.append(dict(method=method, eta=e, metric=metric, p=p, lo=lo, hi=hi, n=n))
+            # the greedy policy's value as a fraction of the optimum: bootstrap CI of the mean
+            ratio = np.array(r["value"])[sel] / np.abs(np.array(r["v_star"])[sel]).clip(1e-12)
+            p, lo, hi = mean_ci(ratio)
+            rows.append(dict(method=method, eta=e, metric="value/|V*|", p=p, lo=lo, hi=hi, n=n))
     return rows
 
 
@@ -138,12 +144,16 @@ def main():
             print(f"{task:6s} {method:15s} optimal {np.mean(r['optimal']):.3f} within10% {np.mean(r['close']):.3f} "
                   f"({r['backend']}, {r['seconds']:.1f} s)", flush=True)
         results[task] = dict(episodes=episodes, max_steps=max_steps, runs=runs, summary=summarise(runs, args.etas))
-        fig, ax = plt.subplots(figsize=(6, 4))
+        fig, (ax, ax_v) = plt.subplots(1, 2, figsize=(11, 4))
         for method, r in runs.items():
-            x, y = zip(*r["curve"]) if r["curve"] else ((), ())
-            ax.plot(x, y, label=method)
+            x, close, value = zip(*r["curve"]) if r["curve"] else ((), (), ())
+            ax.plot(x, close, label=method)
+            ax_v.plot(x, value, label=method)
         ax.set(xlabel="episodes (mean over learners)", ylabel="fraction within 10 % of V*", title=task, ylim=(-0.02, 1.02))
-        ax.legend(fontsize=7)
+        v_star = float(np.mean(runs[next(iter(runs))]["v_star"]))
+        ax_v.axhline(v_star, color="k", ls=":", lw=1, label="V* (mean over starts)")
+        ax_v.set(xlabel="episodes (mean over learners)", ylabel="greedy policy's value at the start (mean)", title=task)
+        ax_v.legend(fontsize=7)
         fig.tight_layout()
         path = os.path.join(args.out, f"curves_{task}.png")
         fig.savefig(path, dpi=110)

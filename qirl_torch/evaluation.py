@@ -106,6 +106,19 @@ def iqm_ci(samples, confidence: float = 0.95, n_resamples: int = 2000, seed: int
     return point, float(res.confidence_interval.low), float(res.confidence_interval.high)
 
 
+def mean_ci(samples, confidence: float = 0.95, n_resamples: int = 2000, seed: int = 0) -> tuple[float, float, float]:
+    """Mean of a 1-D sample and its percentile-bootstrap CI (scipy.stats.bootstrap)."""
+    from scipy.stats import bootstrap
+
+    x = np.asarray(samples, dtype=np.float64).ravel()
+    point = float(x.mean()) if x.size else float("nan")
+    if x.size < 2 or np.all(x == x[0]):
+        return point, point, point
+    res = bootstrap((x,), np.mean, vectorized=True, n_resamples=n_resamples, confidence_level=confidence,
+                    method="percentile", random_state=np.random.default_rng(seed))
+    return point, float(res.confidence_interval.low), float(res.confidence_interval.high)
+
+
 def proportion_ci(successes: int, total: int, confidence: float = 0.95) -> tuple[float, float, float]:
     """A proportion and its Wilson score interval."""
     from scipy.stats import norm
