@@ -58,6 +58,8 @@ from ..qirl import QiRL
 from ..schedules import GroverCap, MaxClamp, PaperSchedule, TruncatedSchedule
 
 SOURCE = os.path.join(os.path.dirname(os.path.abspath(__file__)), "native_kernel.c")
+#: Every file of the library: SOURCE #includes the navigation envs' kernel (qirl_torch/backends/nav.py).
+SOURCES = (SOURCE, os.path.join(os.path.dirname(SOURCE), "nav_kernel.c"))
 MAX_ACTIONS = 64
 MAX_WRAPPERS = 4
 #: Learners per task of the thread pool (small enough to balance learners of very different lengths).
@@ -139,8 +141,11 @@ def _flags() -> list[str]:
 def cache_file() -> tuple[str, str]:
     """(cache folder, library file name) for this source, flags and CPU: ``$QIRL_NATIVE_CACHE``
     (default ``~/.cache/qirl_torch``) and ``qirl_native_<digest>.so`` (docs/native-cache.md)."""
-    with open(SOURCE, "rb") as fh:
-        digest = hashlib.sha256(fh.read() + " ".join(_flags()).encode() + _cpu_fingerprint()).hexdigest()[:16]
+    text = b""
+    for path in SOURCES:
+        with open(path, "rb") as fh:
+            text += fh.read()
+    digest = hashlib.sha256(text + " ".join(_flags()).encode() + _cpu_fingerprint()).hexdigest()[:16]
     cache = os.environ.get("QIRL_NATIVE_CACHE") or os.path.join(os.path.expanduser("~"), ".cache", "qirl_torch")
     return os.path.abspath(cache), f"qirl_native_{digest}.so"
 
@@ -254,14 +259,23 @@ def _build(dirfd: int, cache: str, name: str) -> None:
                 pass
 
 
-def _check_layout(lib) -> None:
-    """Every field of C's ``Job`` (name, order, offset, size) and its total size against ``_Job``."""
-    names = lib.qirl_native_job_field_names().decode().split(",")
+def _check_layout(lib, struct=None, prefix: str = "qirl_native_job", c_name: str = "native_kernel.c's Job",
+                  mirror: str = "qirl_torch.backends.native._Job") -> None:
+    """Every field of a C struct (name, order, offset, size) and its total size against its ctypes
+    mirror ``mirror``: ``Job`` against ``_Job`` by default (the entry points ``<prefix>_field_names``,
+    ``_offsets``, ``_field_sizes`` and ``_size`` describe the C side)."""
+    struct = _Job if struct is None else struct
+    short = mirror.rsplit(".", 1)[-1]
+    entry = lambda name: getattr(lib, f"{prefix}_{name}")  # noqa: E731
+    for name in ("offsets", "field_sizes"):
+        entry(name).argtypes, entry(name).restype = [_ptr, _i64], _i64
+    entry("field_names").restype, entry("size").restype = ctypes.c_char_p, _i64
+    names = entry("field_names")().decode().split(",")
     n = len(names)
     offsets, sizes = (_i64 * n)(), (_i64 * n)()
-    counts = lib.qirl_native_job_offsets(offsets, n), lib.qirl_native_job_field_sizes(sizes, n)
+    counts = entry("offsets")(offsets, n), entry("field_sizes")(sizes, n)
     c_fields = list(zip(names, offsets, sizes))
-    py_fields = [(f, getattr(_Job, f).offset, getattr(_Job, f).size) for f, _ in _Job._fields_]
+    py_fields = [(f, getattr(struct, f).offset, getattr(struct, f).size) for f, _ in struct._fields_]
     problem = None
     if counts != (n, n):
         problem = f"C reports {counts} field offsets/sizes for {n} names"
@@ -270,11 +284,11 @@ def _check_layout(lib) -> None:
         py = py_fields[i] if i < len(py_fields) else None
         if problem is None and c != py:
             show = lambda f: "nothing" if f is None else f"{f[0]!r} at offset {f[1]} ({f[2]} bytes)"  # noqa: E731
-            problem = f"field {i} is {show(c)} in C but {show(py)} in _Job"
-    if problem is None and lib.qirl_native_job_size() != ctypes.sizeof(_Job):
-        problem = f"sizeof(Job) is {lib.qirl_native_job_size()} in C but {ctypes.sizeof(_Job)} in _Job"
+            problem = f"field {i} is {show(c)} in C but {show(py)} in {short}"
+    if problem is None and entry("size")() != ctypes.sizeof(struct):
+        problem = f"sizeof({c_name.split()[-1]}) is {entry('size')()} in C but {ctypes.sizeof(struct)} in {short}"
     if problem is not None:
-        raise _BadLibrary(f"native_kernel.c's Job does not match qirl_torch.backends.native._Job: {problem}")
+        raise _BadLibrary(f"{c_name} does not match {mirror}: {problem}")
 
 
 def _load(fd: int, path: str):
@@ -456,6 +470,33 @@ def _check_buffer(t, name: str, dtype, shape: tuple) -> torch.Tensor:
     return t
 
 
+def set_algorithm(job: _Job, alg, hp) -> None:
+    """The algorithm fields of ``job`` for a :func:`supports`-ed algorithm ``alg`` and its
+    hyperparameters ``hp`` (phases: whether all are pi); shared with the navigation path (nav.py)."""
+    if isinstance(alg, JudgedQiRL):
+        job.algorithm = _ALG["judged"]
+        job.kappa_up, job.max_iterations = alg.kappa, DEFAULT_MAX_ITERATIONS
+        job.target_kind = {"set": 0, "action": 1}[alg.target]
+    elif is_matched(alg):
+        job.algorithm = _ALG["matched"]
+        ts = alg.target_schedule
+        signed = isinstance(ts, SignedTargetSchedule)
+        job.target_kind = int(signed)
+        job.kappa_up = (ts.up if signed else ts).kappa_max
+        job.kappa_down = ts.down.kappa_max if signed else 0.0
+        job.shrink, job.max_iterations = int(alg.shrink), DEFAULT_MAX_ITERATIONS
+    elif isinstance(alg, QiRL):
+        job.algorithm = _ALG["qirl"]
+        base, wrappers = _schedule_code(alg.schedule)
+        job.schedule, job.n_wrappers = base, len(wrappers)
+        for i, (kind, arg) in enumerate(wrappers):
+            job.wrapper_kind[i], job.wrapper_arg[i] = kind, arg
+        job.phases_pi = int(bool(((hp.phi1 == math.pi) & (hp.phi2 == math.pi)).all()))
+    else:
+        job.algorithm = _ALG["td" if isinstance(alg, TDControl) else "q"]
+        job.selection = 0 if alg.selection == "epsilon_greedy" else 1
+
+
 class NativeRunner:
     """Runs a :class:`~qirl_torch.learner.TabularLearner`'s learners with the C kernel.
 
@@ -482,28 +523,7 @@ class NativeRunner:
                 ("terminated", _transition_terminated(mdp), torch.uint8, (S, A, K)),
                 ("goal", learner.goal_states, torch.uint8, (S,))):
             setattr(job, name, self._ptr(_check_buffer(_c(t, dtype), f"mdp.{name}", dtype, shape)))
-        if isinstance(alg, JudgedQiRL):
-            job.algorithm = _ALG["judged"]
-            job.kappa_up, job.max_iterations = alg.kappa, DEFAULT_MAX_ITERATIONS
-            job.target_kind = {"set": 0, "action": 1}[alg.target]
-        elif is_matched(alg):
-            job.algorithm = _ALG["matched"]
-            ts = alg.target_schedule
-            signed = isinstance(ts, SignedTargetSchedule)
-            job.target_kind = int(signed)
-            job.kappa_up = (ts.up if signed else ts).kappa_max
-            job.kappa_down = ts.down.kappa_max if signed else 0.0
-            job.shrink, job.max_iterations = int(alg.shrink), DEFAULT_MAX_ITERATIONS
-        elif isinstance(alg, QiRL):
-            job.algorithm = _ALG["qirl"]
-            base, wrappers = _schedule_code(alg.schedule)
-            job.schedule, job.n_wrappers = base, len(wrappers)
-            for i, (kind, arg) in enumerate(wrappers):
-                job.wrapper_kind[i], job.wrapper_arg[i] = kind, arg
-            job.phases_pi = int(bool(((hp.phi1 == math.pi) & (hp.phi2 == math.pi)).all()))
-        else:
-            job.algorithm = _ALG["td" if isinstance(alg, TDControl) else "q"]
-            job.selection = 0 if alg.selection == "epsilon_greedy" else 1
+        set_algorithm(job, alg, hp)
         job.has_stop = int(learner.stop_tolerance is not None)
         job.stop_tolerance = float(learner.stop_tolerance or 0.0)
         B = hp.batch_size

@@ -384,7 +384,9 @@ static inline int64_t amplify_set_to(const Job *j, float *row, const float *powe
 }
 
 /* ------------------------------------------------------------------ baselines (baselines.py) */
-static int64_t select_action(const Job *j, int64_t bi, const float *qrow, const uint8_t *mask, int64_t counter) {
+/* hyperparameters of learner bi, stream keys at index kb (kb = bi, or a robot of learner bi: nav_kernel.c) */
+static int64_t select_action(const Job *j, int64_t bi, int64_t kb, const float *qrow, const uint8_t *mask,
+                             int64_t counter) {
     int64_t A = j->A;
     double p[MAX_ACTIONS];
     if (j->selection == SEL_BOLTZMANN) {
@@ -398,14 +400,14 @@ static int64_t select_action(const Job *j, int64_t bi, const float *qrow, const 
             sum += p[a];
         }
         for (int64_t a = 0; a < A; a++) p[a] /= sum;
-        return sample_categorical(p, A, uniform(j->key_explore[bi], counter));
+        return sample_categorical(p, A, uniform(j->key_explore[kb], counter));
     }
-    int explore = uniform(j->key_explore[bi], counter) < j->epsilon[bi];
+    int explore = uniform(j->key_explore[kb], counter) < j->epsilon[bi];
     double mx = -INFINITY;
     for (int64_t a = 0; a < A; a++)
         if (mask[a] && (double)qrow[a] > mx) mx = (double)qrow[a];
     for (int64_t a = 0; a < A; a++) p[a] = mask[a] && (explore || (double)qrow[a] >= mx) ? 1.0 : 0.0;
-    return sample_categorical(p, A, uniform(j->key_explore_action[bi], counter));
+    return sample_categorical(p, A, uniform(j->key_explore_action[kb], counter));
 }
 
 /* TDControl.lookahead at one state: q(s, a) = sum_k p_k (r_k + gamma (1 - terminated_k) V(s'_k));
@@ -424,6 +426,80 @@ static int64_t lookahead(const Job *j, const float *V, float gamma, int64_t s, f
     return NATIVE_OK;
 }
 
+/* ------------------------------------------------------------------ one learner step, shared */
+/* The act and update halves of a learner's step, shared by run_learner (a tabular MDP) and the
+   navigation path (nav_kernel.c). learner_act: the action of learner bi (hyperparameters bi, stream
+   keys at index kb) in state s, with power[] = |alpha|^2 of its row (QiRL kinds); 0, or an ERR_ code
+   with the value in *bad (nothing changed). */
+static inline int64_t learner_act(const Job *j, int64_t bi, int64_t kb, const float *row, const float *V,
+                                  const float *Q, int64_t s, int64_t counter, float *power, int64_t *action,
+                                  int64_t *bad) {
+    int64_t A = j->A, act;
+    if (j->algorithm == ALG_QIRL || j->algorithm == ALG_MATCHED || j->algorithm == ALG_JUDGED) {
+        double p[MAX_ACTIONS];
+        for (int64_t a = 0; a < A; a++) {
+            power[a] = row[2 * a] * row[2 * a] + row[2 * a + 1] * row[2 * a + 1];
+            p[a] = (double)power[a];
+        }
+        act = sample_categorical(p, A, uniform(j->key_action[kb], counter));
+    } else {
+        float qrow[MAX_ACTIONS];
+        if (j->algorithm == ALG_TD) {
+            int64_t err = lookahead(j, V, (float)j->gamma[bi], s, qrow, bad);
+            if (UNLIKELY(err)) return err;
+        } else {
+            for (int64_t a = 0; a < A; a++) qrow[a] = Q[s * A + a];
+        }
+        act = select_action(j, bi, kb, qrow, j->action_mask + s * A, counter);
+    }
+    if (UNLIKELY(OUTSIDE(act, A) || !j->action_mask[s * A + act])) {
+        *bad = act;
+        return act < 0 ? ERR_NO_ACTION : (act >= A ? ERR_ACTION : ERR_ACTION_MASKED);
+    }
+    *action = act;
+    return NATIVE_OK;
+}
+
+/* learner_update: the update of learner bi's tables from (s, action, reward, next, terminated), power[]
+   the row's |alpha|^2 before it; *delta the TD step. 0, or ERR_ZERO_ROW with *bad = s and the tables
+   as they were. */
+static inline int64_t learner_update(const Job *j, int64_t bi, float *row, const float *power, float *V, float *Q,
+                                     int64_t s, int64_t action, float reward, int64_t next, uint8_t terminated,
+                                     float *delta, int64_t *bad) {
+    const int64_t A = j->A;
+    const float eta = (float)j->eta[bi], gamma = (float)j->gamma[bi];
+    int64_t err = NATIVE_OK;
+    if (j->algorithm == ALG_Q || j->algorithm == ALG_JUDGED) {
+        float q_next = -INFINITY;
+        for (int64_t a = 0; a < A; a++)
+            if (j->action_mask[next * A + a] && Q[next * A + a] > q_next) q_next = Q[next * A + a];
+        if (terminated) q_next = 0.0f;
+        float q_sa = Q[s * A + action];
+        float td = reward + gamma * q_next - q_sa;
+        *delta = eta * td;
+        Q[s * A + action] = q_sa + *delta;
+        if (j->algorithm == ALG_JUDGED) {
+            err = reinforce_judged(j, row, power, Q + s * A, j->action_mask + s * A, action, j->epsilon[bi]);
+            if (UNLIKELY(err)) Q[s * A + action] = q_sa, *bad = s; /* the row is untouched: undo the Q step too */
+        }
+    } else { /* TD(0) on V (value.td0_update_) */
+        float v = V[s], v_next = terminated ? 0.0f : V[next];
+        float td = reward + gamma * v_next - v;
+        *delta = eta * td;
+        V[s] = v + *delta;
+        if (j->algorithm != ALG_TD) { /* then amplify the row, with V(s') read after the TD step */
+            float next_value = terminated ? 0.0f : V[next], prob = power[action];
+            if (j->algorithm == ALG_QIRL)
+                err = amplify_row(row, power, A, action, iterations(j, reward, next_value, prob, j->k[bi]),
+                                  j->phases_pi, j->phi1[bi], j->phi2[bi]);
+            else
+                err = reinforce_matched(j, row, power, action, reward, next_value, prob, j->k[bi]);
+            if (UNLIKELY(err)) V[s] = v, *bad = s; /* the row is untouched: undo the TD step too */
+        }
+    }
+    return err;
+}
+
 /* ------------------------------------------------------------------ one learner */
 /* Runs learner bi; returns 0, or an ERR_ code (also in status[bi], the offending value in status_value[bi]).
    Every index is checked before it is used (a few predictable branches per step): on a violation the
@@ -433,8 +509,6 @@ static int64_t run_learner(const Job *j, int64_t bi) {
     float *amp = j->amp ? j->amp + bi * S * A * 2 : 0;
     float *V = j->values ? j->values + bi * S : 0;
     float *Q = j->q ? j->q + bi * S * A : 0;
-    const float eta = (float)j->eta[bi], gamma = (float)j->gamma[bi];
-    const double k = j->k[bi];
     const int64_t start = j->start_state[bi];
     int64_t obs = j->obs[bi], episode = j->episode[bi], ep_steps = j->episode_steps[bi];
     float ep_return = j->episode_return[bi], ep_max_dv = j->episode_max_dv[bi];
@@ -450,68 +524,16 @@ static int64_t run_learner(const Job *j, int64_t bi) {
     }
     for (; !finished && (j->max_steps < 0 || t < j->max_steps); t++) {
         int64_t counter = j->counter0 + t, s = obs, action, next;
-        float power[MAX_ACTIONS], qrow[MAX_ACTIONS], reward, delta;
+        float power[MAX_ACTIONS], reward, delta;
         float *row = amp ? amp + s * A * 2 : 0;
-        /* act */
-        if (j->algorithm == ALG_QIRL || j->algorithm == ALG_MATCHED || j->algorithm == ALG_JUDGED) {
-            double p[MAX_ACTIONS];
-            for (int64_t a = 0; a < A; a++) {
-                power[a] = row[2 * a] * row[2 * a] + row[2 * a + 1] * row[2 * a + 1];
-                p[a] = (double)power[a];
-            }
-            action = sample_categorical(p, A, uniform(j->key_action[bi], counter));
-        } else {
-            if (j->algorithm == ALG_TD) {
-                err = lookahead(j, V, gamma, s, qrow, &bad);
-                if (UNLIKELY(err)) break;
-            } else {
-                for (int64_t a = 0; a < A; a++) qrow[a] = Q[s * A + a];
-            }
-            action = select_action(j, bi, qrow, j->action_mask + s * A, counter);
-        }
-        if (UNLIKELY(OUTSIDE(action, A) || !j->action_mask[s * A + action])) {
-            err = action < 0 ? ERR_NO_ACTION : (action >= A ? ERR_ACTION : ERR_ACTION_MASKED), bad = action;
-            break;
-        }
+        err = learner_act(j, bi, bi, row, V, Q, s, counter, power, &action, &bad);
+        if (UNLIKELY(err)) break;
         uint8_t terminated;
         err = mdp_step(j, s, action, j->K > 1 ? uniform(j->key_transition[bi], counter) : 0.0, &next, &reward,
                        &terminated, &bad);
         if (UNLIKELY(err)) break;
-        /* update */
-        if (j->algorithm == ALG_Q || j->algorithm == ALG_JUDGED) {
-            float q_next = -INFINITY;
-            for (int64_t a = 0; a < A; a++)
-                if (j->action_mask[next * A + a] && Q[next * A + a] > q_next) q_next = Q[next * A + a];
-            if (terminated) q_next = 0.0f;
-            float q_sa = Q[s * A + action];
-            float td = reward + gamma * q_next - q_sa;
-            delta = eta * td;
-            Q[s * A + action] = q_sa + delta;
-            if (j->algorithm == ALG_JUDGED) {
-                err = reinforce_judged(j, row, power, Q + s * A, j->action_mask + s * A, action, j->epsilon[bi]);
-                if (UNLIKELY(err)) { /* the row is untouched: undo the Q step too */
-                    Q[s * A + action] = q_sa, bad = s;
-                    break;
-                }
-            }
-        } else { /* TD(0) on V (value.td0_update_) */
-            float v = V[s], v_next = terminated ? 0.0f : V[next];
-            float td = reward + gamma * v_next - v;
-            delta = eta * td;
-            V[s] = v + delta;
-            if (j->algorithm != ALG_TD) { /* then amplify the row, with V(s') read after the TD step */
-                float next_value = terminated ? 0.0f : V[next], prob = power[action];
-                if (j->algorithm == ALG_QIRL)
-                    err = amplify_row(row, power, A, action, iterations(j, reward, next_value, prob, k), j->phases_pi,
-                                      j->phi1[bi], j->phi2[bi]);
-                else
-                    err = reinforce_matched(j, row, power, action, reward, next_value, prob, k);
-                if (UNLIKELY(err)) { /* the row is untouched: undo the TD step too */
-                    V[s] = v, bad = s;
-                    break;
-                }
-            }
-        }
+        err = learner_update(j, bi, row, power, V, Q, s, action, reward, next, terminated, &delta, &bad);
+        if (UNLIKELY(err)) break;
         /* bookkeeping (TabularLearner.step) */
         ep_steps += 1;
         ep_return += reward;
@@ -727,3 +749,8 @@ int64_t qirl_native_amplify(const float *rows, float *out, const int64_t *action
     }
     return NATIVE_OK;
 }
+
+/* ------------------------------------------------------------------ the navigation envs */
+/* The fast env-learning path (the navigation envs fused with the learner's step) shares this file's
+   learner step; it lives in its own file, compiled into the same library. */
+#include "nav_kernel.c"

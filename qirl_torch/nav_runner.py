@@ -1,0 +1,345 @@
+"""The fast env-learning path: tabular learners on the navigation envs, env and learner fused in C.
+
+:class:`NavRunner` runs what :class:`qirl_torch.env_runner.EnvRunner` runs on a
+``qirl_envs.GridNavEnv`` (tasks ``"wander"`` and ``"navigation"``) or ``qirl_envs.CorridorEnv``
+with a ``qirl_envs.RangeDiscretizer``, and gives the same records and tables: one lockstep step is
+one call of the C kernel (``qirl_torch/backends/nav_kernel.c``) that, per learner, acts, moves
+its robots (the env's dynamics written out per robot), discretises their observations and updates
+the table; the env's randomness is drawn in Python from the env's own ``torch.Generator`` in the
+order the torch env draws it. ``EnvRunner`` stays the readable oracle: with the same seeds the
+actions are the same and the tables agree to float rounding (tests/test_fast_env_path.py); where
+the env uses float32 transcendentals (the corridor's motion and rays, the goal bearing) the C
+library rounds differently in the last bit, so a state can differ where a value lies within an ulp
+of a bin edge (rare, then the trajectories part).
+
+**Many robots per table.** ``robots_per_learner = R``: the env's ``B`` robots are ``L = B / R``
+learners of ``R`` robots each, robot ``l R + r`` feeding learner ``l``'s one table (``hparams`` has
+``L`` learners). Semantics of one step: every robot chooses its action from the table as it is at
+the start of the step; then the R transitions update the table one after another in robot order
+(robot 0 first), each reading the table as the previous update left it, as a single learner
+applying them in that order would. Each robot draws its own random numbers: robot 0 the learner's
+streams (``rng.stream_key(seed, stream)``, so R = 1 is ``EnvRunner``), robot r > 0
+:func:`robot_keys`. A learner's episodes are the episodes of its robots in the order they end
+(robot order within a step); ``num_episodes`` E counts them all and the learner stops learning
+after the step in which the E-th ends (episodes beyond E ending in that same step are not
+recorded). Records ``[L, E]``, as ``EnvRunner``'s.
+
+Success is :func:`qirl_torch.env_runner.reward_is_positive` (a termination with a positive
+reward: the goal, the target room). Supported learners: what the native backend runs except
+TDControl (it needs a model): QiRL (paper schedules), every ``configs.make_qirl`` configuration,
+``QLearning`` (epsilon-greedy, Boltzmann); complex64 amplitudes, float32 values and Q. CPU only
+(the kernel is C); ``EnvRunner`` runs on any device. The TorchRL env object supplies the core,
+its parameters and its generator; its own TorchRL state is not updated by the runner.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from qirl_envs.corridor import Corridor
+from qirl_envs.discretize import RangeDiscretizer
+from qirl_envs.grid_world import GridWorld
+
+from . import rng
+from .backends import nav as _nav
+from .backends import native
+from .baselines import QLearning, TDControl
+from .env_runner import RunnerResult
+from .hyperparameters import Hyperparameters
+from .judged import JudgedQiRL
+from .validation import check_count, check_tables, specs
+
+_MASK32 = 0xFFFFFFFF
+
+
+def robot_keys(keys: torch.Tensor, robots: int) -> torch.Tensor:
+    """Per-robot stream keys, int64 ``[L * R]`` from the learners' keys ``[L]`` (robot ``l R + r``):
+    robot 0 keeps its learner's key, robot ``r > 0`` gets ``mix32(key ^ mix32(r * 0x9E3779B9))``
+    (:func:`qirl_torch.rng.mix32`), an independent stream per robot."""
+    r = torch.arange(robots, dtype=torch.int64, device=keys.device)
+    salt = rng.mix32((r * 0x9E3779B9) & _MASK32)  # [R]
+    mixed = rng.mix32(keys[:, None] ^ salt[None, :])
+    return torch.where(r[None, :] == 0, keys[:, None], mixed).reshape(-1)
+
+
+def _core_of(env):
+    core = getattr(env, "core", None)
+    if not isinstance(core, (GridWorld, Corridor)) or not isinstance(getattr(env, "generator", None), torch.Generator):
+        raise TypeError(f"env must be a qirl_envs.GridNavEnv or CorridorEnv, got {type(env).__name__}")
+    return core
+
+
+class NavRunner:
+    """``EnvRunner`` for the navigation envs, in C (see the module docstring).
+
+    Args:
+        env: a ``GridNavEnv`` or ``CorridorEnv`` with ``batch_size [B]``, on the CPU.
+        algorithm: ``make_qirl(name)``, ``QiRL(...)`` or ``QLearning(mask)``.
+        hparams: :class:`Hyperparameters` of ``L = B / robots_per_learner`` learners.
+        num_episodes: E >= 1 episodes per learner.
+        discretizer: a ``RangeDiscretizer`` reading the env's ranges (its ``num_ranges`` = the
+            env's range columns; with ``bearing_sectors`` > 0, the goal bearing columns).
+        robots_per_learner: R >= 1, dividing B.
+        action_mask: bool ``[S, A]``; default every action everywhere.
+    """
+
+    def __init__(self, env, algorithm, hparams: Hyperparameters, num_episodes: int,
+                 discretizer: RangeDiscretizer, robots_per_learner: int = 1, action_mask: torch.Tensor | None = None):
+        core = _core_of(env)
+        if not isinstance(hparams, Hyperparameters):
+            raise TypeError(f"hparams must be Hyperparameters, got {type(hparams).__name__}")
+        check_count(num_episodes, "num_episodes")
+        check_count(robots_per_learner, "robots_per_learner")
+        if core.device.type != "cpu":
+            raise ValueError(f"NavRunner runs on the CPU (a C kernel); the env is on {core.device}: use EnvRunner there")
+        if len(env.batch_size) != 1:
+            raise ValueError(f"env.batch_size must be [B], got {list(env.batch_size)}")
+        B, R = int(env.batch_size[0]), robots_per_learner
+        if B % R:
+            raise ValueError(f"robots_per_learner {R} does not divide the env's {B} robots")
+        L = B // R
+        if hparams.batch_size != L:
+            raise ValueError(f"hparams has {hparams.batch_size} learners but {B} robots / {R} per learner make {L}")
+        if type(algorithm) is TDControl or not native.supports(algorithm):
+            raise ValueError(f"NavRunner does not run {algorithm!r} (supported: QiRL with the paper's schedules, the "
+                             "make_qirl configurations, QLearning; complex64 tables); use EnvRunner")
+        self.env, self.core, self.algorithm, self.discretizer = env, core, algorithm, discretizer
+        self.grid = isinstance(core, GridWorld)
+        self._check_discretizer(discretizer)
+        S, A = discretizer.num_states, core.num_actions
+        if action_mask is None:
+            action_mask = torch.ones(S, A, dtype=torch.bool)
+        if not isinstance(action_mask, torch.Tensor) or action_mask.dtype != torch.bool or tuple(action_mask.shape) != (S, A):
+            raise ValueError(f"action_mask must be bool [{S}, {A}], got {getattr(action_mask, 'dtype', type(action_mask).__name__)} "
+                             f"{tuple(getattr(action_mask, 'shape', ()))}")
+        if not bool(action_mask.any(1).all()):
+            raise ValueError(f"action_mask has states without an action, e.g. {int((~action_mask.any(1)).nonzero()[0])}")
+        self.action_mask = action_mask.cpu()
+        if isinstance(algorithm, (QLearning, JudgedQiRL)) and algorithm.action_mask is not None:
+            am = algorithm.action_mask
+            if tuple(am.shape) != (S, A) or not bool(am.cpu().any(1).all()):
+                raise ValueError(f"the algorithm's action_mask must be bool [{S}, {A}] with an action in every state, "
+                                 f"got {tuple(am.shape)}")
+        self.hp = hparams.to("cpu")
+        self.batch_size, self.num_learners, self.robots_per_learner = B, L, R
+        self.num_states, self.num_actions, self.num_episodes = S, A, num_episodes
+        self.tables = algorithm.init_tables(self.action_mask, L, torch.float32)
+        select_mask = algorithm.action_mask if isinstance(algorithm, (QLearning, JudgedQiRL)) else self.action_mask
+        self._select_mask = select_mask.cpu().to(torch.uint8).contiguous()
+        self._table_specs = specs(self.tables)
+        i64, f32, u8 = torch.int64, torch.float32, torch.uint8
+        self.keys = {s: robot_keys(rng.stream_key(self.hp.seed, s), R).contiguous() for s in
+                     (rng.STREAM_ACTION, rng.STREAM_TRANSITION, rng.STREAM_EXPLORE, rng.STREAM_EXPLORE_ACTION)}
+        E = num_episodes
+        z = lambda *shape, dtype=i64: torch.zeros(*shape, dtype=dtype)  # noqa: E731
+        self.state = {
+            "state": z(B), "action": z(B), "reward": z(B, dtype=f32), "terminated": z(B, dtype=u8),
+            "truncated": z(B, dtype=u8), "episode_steps": z(B), "episode_return": z(B, dtype=f32),
+            "episode": z(L), "finished": z(L, dtype=u8), "steps": z(L, E), "returns": z(L, E, dtype=f32),
+            "success": z(L, E, dtype=u8), "rec_terminated": z(L, E, dtype=u8), "status": z(L), "status_value": z(L),
+        }
+        self.counter = 0
+        self._started = False
+        self._failed = None
+        self._build_kernel()
+
+    # ------------------------------------------------------------------ checks
+    def _check_discretizer(self, d) -> None:
+        if not isinstance(d, RangeDiscretizer):
+            raise TypeError(f"discretizer must be a qirl_envs.RangeDiscretizer, got {type(d).__name__}")
+        core = self.core
+        n = core.params.num_sensors if self.grid else core.num_pairs
+        if d.num_ranges != n:
+            raise ValueError(f"the discretizer reads {d.num_ranges} ranges but the env has {n} range columns")
+        if n > _nav.MAX_SENSORS:
+            raise ValueError(f"the fast path reads at most {_nav.MAX_SENSORS} ranges, the env has {n}")
+        if d.bearing_sectors:
+            if self.grid and core.params.task != "navigation":
+                raise ValueError("bearing_sectors > 0 needs the goal bearing: the grid's 'navigation' task, not "
+                                 f"{core.params.task!r}")
+            cols = (n, n + 1) if self.grid else (core.obs_dim - 3, core.obs_dim - 2)
+            if tuple(d.bearing_columns) != cols:
+                raise ValueError(f"the discretizer reads the bearing from columns {tuple(d.bearing_columns)}, the env "
+                                 f"writes cos b, sin b to columns {cols}")
+
+    def _build_kernel(self) -> None:
+        core, d, hp, B, L, R, S, A = self.core, self.discretizer, self.hp, self.batch_size, self.num_learners, \
+            self.robots_per_learner, self.num_states, self.num_actions
+        f32, f64, i64, u8 = torch.float32, torch.float64, torch.int64, torch.uint8
+        c = lambda t, dtype: t.detach().cpu().to(dtype).contiguous()  # noqa: E731
+        p = core.params
+        scalars = dict(B=B, R=R, E=self.num_episodes, env=_nav.GRID if self.grid else _nav.CORRIDOR,
+                       n_ranges=d.num_ranges, n_sectors=d.num_sectors, n_edges=d.edges.numel(),
+                       bearing_sectors=d.bearing_sectors, range_states=d.range_states, max_steps=p.max_steps,
+                       step_reward=float(p.step_reward), goal_reward=float(p.goal_reward),
+                       collision_reward=float(p.collision_reward))
+        tensors = dict(members=c(d.members, u8), edges=c(d.edges, f32), radix=c(d._radix, i64))
+        if self.grid:
+            scalars.update(task=0 if p.task == "navigation" else 1, M=core.num_maps, H=core.height, W=core.width,
+                           n_path=core.paths.shape[1], n_free=core.free_cells.shape[1],
+                           survive_reward=float(p.survive_reward), goal_radius_sq=float(p.goal_radius) ** 2,
+                           min_goal_distance=float(p.min_goal_distance))
+            if core.paths.shape[1] > _nav.MAX_PATH:
+                raise ValueError(f"the fast path sweeps at most {_nav.MAX_PATH} cells per move, step_size gives "
+                                 f"{core.paths.shape[1]}")
+            tensors.update(cspace=c(core.cspace, u8), range_table=c(core.tables, f32), paths=c(core.paths, i64),
+                           free_cells=c(core.free_cells, i64), free_counts=c(core.free_counts, i64))
+            self.env_state = {"xy": torch.zeros(B, 2, dtype=i64), "goal": torch.zeros(B, 2, dtype=i64),
+                              "map_id": torch.zeros(B, dtype=i64), "t": torch.zeros(B, dtype=i64)}
+            self._reset_u = torch.zeros(B, 17, dtype=f64)
+            tensors.update(reset_u64=self._reset_u)
+        else:
+            if p.collision_substeps > _nav.MAX_SUBSTEPS:
+                raise ValueError(f"the fast path checks at most {_nav.MAX_SUBSTEPS} collision substeps, got "
+                                 f"{p.collision_substeps}")
+            segs = core.segments  # float32 [n, 2, 2], the torch core's own values
+            ax, ay = segs[:, 0, 0], segs[:, 0, 1]
+            ex, ey = segs[:, 1, 0] - ax, segs[:, 1, 1] - ay
+            inv = 1.0 / (ex * ex + ey * ey).clamp_min(1e-12)  # as sensors.point_segment_distance
+            r = p.robot_radius
+            x0, y0, x1, y1 = core.target_rect.unbind()
+            P = core.num_pairs
+            model = lambda m: (m.min_range, m.max_range, m.sigma_abs, m.sigma_rel, m.dropout)  # noqa: E731
+            scalars.update(n_seg=segs.shape[0], P=P, n_sub=p.collision_substeps, dt=float(p.dt),
+                           robot_radius=float(r), wheel_base=float(p.wheel_base), odometry_noise=float(p.odometry_noise),
+                           ultrasonic=model(p.ultrasonic), infrared=model(p.infrared))
+            tensors.update(seg=c(torch.stack([ax, ay, ex, ey, inv], -1), f32), commands=c(core.commands, f32),
+                           sensor_angles=c(core.sensor_angles, f32),
+                           target=c(torch.stack([x0 + r, x1 - r, y0 + r, y1 - r]), f32), goal_xy=c(core.goal_xy, f32),
+                           start_pose=c(torch.tensor(core.plan.start, dtype=f32), f32),
+                           start_jitter=c(torch.tensor(p.start_jitter, dtype=f32), f32))
+            self.env_state = {"pose": torch.zeros(B, 3, dtype=f32), "odom": torch.zeros(B, 3, dtype=f32),
+                              "t": torch.zeros(B, dtype=i64)}
+            self._reset_u = torch.zeros(B, 3, dtype=f32)
+            self._noise = torch.zeros(4, B, P, dtype=f32)
+            self._odom_noise = torch.zeros(B, 2, dtype=f32) if p.odometry_noise > 0 else None
+            tensors.update(reset_u32=self._reset_u, noise=self._noise, odom_noise=self._odom_noise)
+        tensors.update(self.env_state)
+        st = self.state
+        tensors.update(state=st["state"], action=st["action"], reward=st["reward"], terminated=st["terminated"],
+                       truncated=st["truncated"], episode_steps=st["episode_steps"], episode_return=st["episode_return"],
+                       episode=st["episode"], finished=st["finished"], rec_steps=st["steps"], rec_returns=st["returns"],
+                       rec_success=st["success"], rec_terminated=st["rec_terminated"], status=st["status"],
+                       status_value=st["status_value"])
+        job_tensors = {name: c(getattr(hp, name), f64) for name in ("eta", "gamma", "k", "phi1", "phi2", "epsilon",
+                                                                        "temperature")}
+        job_tensors.update(key_action=self.keys[rng.STREAM_ACTION], key_transition=self.keys[rng.STREAM_TRANSITION],
+                           key_explore=self.keys[rng.STREAM_EXPLORE],
+                           key_explore_action=self.keys[rng.STREAM_EXPLORE_ACTION], action_mask=self._select_mask)
+        tb = self.tables
+        if "amplitudes" in tb:
+            job_tensors["amp"] = torch.view_as_real(tb["amplitudes"])
+        for name in ("values", "q"):
+            if name in tb:
+                job_tensors[name] = tb[name]
+        sizes = dict(S=S, A=A, K=1, E=self.num_episodes, max_episode_steps=1)
+        self._kernel = _nav.NavKernel(self.algorithm, hp, sizes, job_tensors, scalars, tensors)
+
+    # ------------------------------------------------------------------ stepping
+    def _draw_noise(self, reset: bool) -> None:
+        """The corridor's sensor (and odometry) noise of one step or reset, in Corridor's order."""
+        g = self.env.generator
+        if not reset and self._odom_noise is not None:
+            torch.randn(self._odom_noise.shape, generator=g, out=self._odom_noise)
+        for i in range(4):  # ultrasonic normal, uniform; infrared normal, uniform
+            (torch.randn if i % 2 == 0 else torch.rand)(self._noise.shape[1:], generator=g, out=self._noise[i])
+
+    def _start(self) -> None:
+        """The env's full reset (in torch, the core's own function, the env's generator) -> robot states."""
+        B = self.batch_size
+        state, obs = self.core.reset(B, self.env.generator)
+        for name, t in self.env_state.items():
+            t.copy_(getattr(state, name))
+        self.state["state"].copy_(self.discretizer(obs))
+        if self.grid:
+            M, W, H = self.core.num_maps, self.core.width, self.core.height
+            for name, hi in (("map_id", M), ("xy", None), ("goal", None)):
+                t = self.env_state[name]
+                if name != "map_id" and (bool((t[:, 0] < 0).any() | (t[:, 0] >= W).any() | (t[:, 1] < 0).any()
+                                              | (t[:, 1] >= H).any())):
+                    raise ValueError(f"the env's {name} cells leave the {W} x {H} map")
+                if hi is not None and bool(((t < 0) | (t >= hi)).any()):
+                    raise ValueError(f"the env's map_id values must lie in [0, {M}), got {t.tolist()}")
+        self._started = True
+
+    def _step(self, keep: dict | None = None) -> None:
+        """One lockstep step; ``keep["next"]`` gets the next states before the resets."""
+        if self._failed is not None:
+            raise RuntimeError(f"this NavRunner stopped on an error and cannot go on: {self._failed}")
+        if self.counter >= 2**32:
+            raise ValueError(f"the step counter {self.counter} has reached 2^32 (rng.uniform's counter range)")
+        if not self._started:
+            self._start()
+        if not self.grid:
+            self._draw_noise(reset=False)
+        n_done = self._kernel.step(self.counter)
+        if n_done < 0:
+            self._raise_failure()
+        if n_done:
+            if keep is not None:
+                keep["next"] = self.state["state"].clone()
+            g = self.env.generator
+            if self.grid:
+                torch.rand(self._reset_u.shape, generator=g, dtype=torch.float64, out=self._reset_u)
+            else:
+                torch.rand(self._reset_u.shape, generator=g, out=self._reset_u)
+                self._draw_noise(reset=True)
+            self._kernel.reset()
+        self.counter += 1
+
+    def _raise_failure(self) -> None:
+        status = self.state["status"]
+        failed = status.nonzero().flatten()
+        b = int(failed[0])
+        name, text = native._error(self._kernel.lib, int(status[b]))
+        more = f"; {len(failed) - 1} more learners failed" if len(failed) > 1 else ""
+        self._failed = f"the navigation kernel stopped learner {b}: {text} ({name}: value {int(self.state['status_value'][b])}){more}"
+        raise ValueError(self._failed)
+
+    def step(self) -> dict:
+        """One lockstep step (as :meth:`EnvRunner.step`); returns ``state``, ``action``, ``reward``,
+        ``terminated``, ``truncated``, ``next_state`` (before resets) ``[B]`` and ``active`` ``[L]``."""
+        st = self.state
+        active = st["finished"] == 0
+        if not self._started:
+            self._start()
+        before, keep = st["state"].clone(), {}
+        self._step(keep)
+        return {"state": before, "action": st["action"].clone(), "reward": st["reward"].clone(),
+                "terminated": st["terminated"].bool(), "truncated": st["truncated"].bool(),
+                "next_state": keep.get("next", st["state"].clone()), "active": active}
+
+    def _check_tables(self) -> None:
+        check_tables(self.tables, self._table_specs, self.action_mask, "NavRunner.tables")
+        for name, t in self.tables.items():
+            if not t.is_contiguous():
+                raise ValueError(f"table {name!r} must stay contiguous (the kernel writes it in place)")
+
+    def run(self, max_steps: int | None = None, check_every: int = 64) -> RunnerResult:
+        """Step until every learner has finished its episodes (or ``max_steps`` more steps); the
+        stopping check runs every ``check_every`` steps, as :meth:`EnvRunner.run`."""
+        check_count(check_every, "check_every")
+        if max_steps is not None:
+            check_count(max_steps, "max_steps", 0)
+        self._check_tables()
+        start = self.counter
+        finished = self.state["finished"]
+        while max_steps is None or self.counter - start < max_steps:
+            if (self.counter - start) % check_every == 0 and bool(finished.all()):
+                break
+            self._step()
+        return self.result()
+
+    def result(self) -> RunnerResult:
+        """Records ``[L, E]`` and tables, as :meth:`EnvRunner.result`."""
+        st = self.state
+        return RunnerResult(steps=st["steps"], returns=st["returns"], success=st["success"].bool(),
+                            terminated=st["rec_terminated"].bool(), tables=self.tables,
+                            episodes_done=st["episode"].clamp_max(self.num_episodes), total_steps=self.counter)
+
+    def greedy_actions(self) -> torch.Tensor:
+        """Each learner's greedy (QiRL: most probable) action in every state, int64 ``[L, S]``."""
+        return self.algorithm.greedy_actions(self.tables, self.hp)
+
+
+__all__ = ["NavRunner", "robot_keys"]
