@@ -1,0 +1,223 @@
+"""The fast env-learning path (qirl_torch.nav_runner.NavRunner, nav_kernel.c) against its oracles:
+EnvRunner step by step (same seeds -> same states, actions, rewards, records; tables to float
+rounding) on the grid world (wander, navigation) and the corridor, and, for R robots per table, a
+plain loop over robots with the readable algorithm and the torch env core. No timing here
+(benchmarks/env_learning.py)."""
+
+import math
+
+import pytest
+import torch
+
+from qirl_envs import CorridorEnv, GridNavEnv, RangeDiscretizer
+from qirl_torch import rng
+from qirl_torch.baselines import QLearning, TDControl
+from qirl_torch.configs import make_qirl
+from qirl_torch.env_runner import EnvRunner
+from qirl_torch.hyperparameters import Hyperparameters
+from qirl_torch.nav_runner import NavRunner, robot_keys
+
+pytestmark = pytest.mark.skipif(not __import__("qirl_torch.backends.native", fromlist=["available"]).available(),
+                                reason="no C compiler for the native kernel")
+
+ANGLES = [math.radians(a) for a in (0.0, 45.0, 90.0, 180.0, -90.0, -45.0)]
+WANDER = RangeDiscretizer(16, edges=(10.0,))
+NAV = RangeDiscretizer(16, edges=(10.0,), bearing_sectors=8)
+CORRIDOR = RangeDiscretizer(6, sectors=None, edges=(0.5, 1.5), bearing_sectors=8, sensor_angles=ANGLES)
+
+ENVS = {
+    "wander": (lambda B, seed: GridNavEnv(B, maps="clustered", task="wander", max_steps=40, seed=seed), WANDER),
+    # a near goal and a wide goal disc, so that goals are reached in a short test
+    "navigation": (lambda B, seed: GridNavEnv(B, task="navigation", max_steps=30, min_goal_distance=0.0,
+                                              goal_radius=60.0, seed=seed), NAV),
+    "corridor": (lambda B, seed: CorridorEnv(B, max_steps=60, seed=seed), CORRIDOR),
+    "corridor-odometry": (lambda B, seed: CorridorEnv(B, max_steps=60, odometry_noise=0.05, seed=seed), CORRIDOR),
+}
+ALGORITHMS = ("matched+shrink", "judged-action", "q")
+
+
+def algorithm(name, S, A):
+    return QLearning(torch.ones(S, A, dtype=torch.bool)) if name == "q" else make_qirl(name)
+
+
+def hparams(n):
+    return Hyperparameters.create(n, eta=0.2, gamma=0.99, epsilon=0.2, seed=[7 * i + 1 for i in range(n)])
+
+
+@pytest.mark.parametrize("env_name", list(ENVS))
+@pytest.mark.parametrize("alg", ALGORITHMS)
+def test_matches_env_runner_step_by_step(env_name, alg):
+    make_env, disc = ENVS[env_name]
+    B, T, E = 6, 150, 40
+    env_a, env_b = make_env(B, 3), make_env(B, 3)
+    A = env_a.core.num_actions
+    oracle = EnvRunner(env_a, algorithm(alg, disc.num_states, A), hparams(B), E, discretizer=disc)
+    fast = NavRunner(env_b, algorithm(alg, disc.num_states, A), hparams(B), E, disc)
+    for t in range(T):
+        a, b = oracle.step(), fast.step()
+        for key in ("state", "action", "reward", "terminated", "truncated", "next_state"):
+            assert torch.equal(a[key], b[key]), f"{key} differs at step {t}: {a[key].tolist()} vs {b[key].tolist()}"
+    ra, rb = oracle.result(), fast.result()
+    assert int(ra.episodes_done.sum()) > 2 * B  # episodes ended, robots were reset
+    if env_name == "navigation":
+        assert bool(ra.success.any())  # the goal branch ran
+    for key in ("steps", "returns", "success", "terminated", "episodes_done"):
+        assert torch.equal(getattr(ra, key), getattr(rb, key)), key
+    assert ra.total_steps == rb.total_steps == T
+    for key, t in ra.tables.items():
+        torch.testing.assert_close(rb.tables[key], t, atol=1e-5, rtol=0)
+
+
+def test_run_finishes_like_env_runner():
+    """run() until every learner has its episodes: same records, same stopping counter."""
+    make_env, disc = ENVS["wander"]
+    B, E = 4, 6
+    a = EnvRunner(make_env(B, 5), make_qirl("matched+shrink"), hparams(B), E, discretizer=disc).run()
+    b = NavRunner(make_env(B, 5), make_qirl("matched+shrink"), hparams(B), E, disc).run()
+    assert bool((b.episodes_done == E).all())
+    assert a.total_steps == b.total_steps
+    for key in ("steps", "returns", "terminated"):
+        assert torch.equal(getattr(a, key), getattr(b, key))
+
+
+# ------------------------------------------------------------------ many robots per table
+def loop_oracle(env, alg, hp, E, disc, R, T):
+    """R robots per learner by a plain loop: the torch env core for the dynamics (drawing from the
+    env's generator as the TorchRL env does), the readable algorithm on one-learner views of the
+    tables; all robots act on the table as it is at the start of the step, then robot 0, 1, ...
+    update it in order. Returns (records per learner as lists of (steps, return, success,
+    terminated), tables)."""
+    core, g = env.core, env.generator
+    B = env.batch_size[0]
+    L = B // R
+    S, A = disc.num_states, core.num_actions
+    tables = alg.init_tables(torch.ones(S, A, dtype=torch.bool), L)
+    keys = {}
+    for stream in (rng.STREAM_ACTION, rng.STREAM_TRANSITION, rng.STREAM_EXPLORE, rng.STREAM_EXPLORE_ACTION):
+        k = rng.stream_key(hp.seed, stream)
+        keys[stream] = torch.tensor([int(k[b // R]) if b % R == 0 else
+                                     int(rng.mix32(k[b // R] ^ rng.mix32(torch.tensor((b % R) * 0x9E3779B9 & 0xFFFFFFFF))))
+                                     for b in range(B)])
+    state, obs = core.reset(B, g)
+    s = disc(obs)
+    records = [[] for _ in range(L)]
+    ep_steps, ep_return = [0] * B, [0.0] * B
+    finished = [False] * L
+    for t in range(T):
+        view = lambda l: {k: v[l:l + 1] for k, v in tables.items()}  # noqa: E731
+        action = torch.zeros(B, dtype=torch.int64)
+        for b in range(B):
+            l = b // R
+            action[b] = alg.act(view(l), hp.select([l]), s[b:b + 1],
+                                lambda stream, b=b: rng.uniform(keys[stream][b:b + 1], t))[0]
+        if isinstance(env, CorridorEnv):
+            state, obs, reward, term, trunc = core.step(state, action, g)
+        else:
+            state, obs, reward, term, trunc = core.step(state, action)
+        nxt = disc(obs)
+        for l in range(L):
+            active = not finished[l]
+            for r in range(R):
+                b = l * R + r
+                if not active:
+                    continue
+                alg.update(view(l), hp.select([l]), s[b:b + 1], action[b:b + 1], reward[b:b + 1], nxt[b:b + 1],
+                           term[b:b + 1], None)
+                ep_steps[b] += 1
+                ep_return[b] = float(torch.tensor(ep_return[b], dtype=torch.float32) + reward[b])
+                if bool(term[b] | trunc[b]):
+                    if len(records[l]) < E:
+                        records[l].append((ep_steps[b], ep_return[b], bool(term[b]) and float(reward[b]) > 0, bool(term[b])))
+                    else:
+                        records[l].append(None)
+                    ep_steps[b], ep_return[b] = 0, 0.0
+            finished[l] = finished[l] or len(records[l]) >= E
+        done = term | trunc
+        s = nxt
+        if bool(done.any()):
+            if isinstance(env, CorridorEnv):
+                state, obs2 = core.reset(B, g, state=state, mask=done)
+            else:
+                state, obs2 = core.reset(B, g, state=state, mask=done, prev_obs=obs)
+            s = torch.where(done, disc(obs2), nxt)
+    return [[x for x in rec if x is not None] for rec in records], tables
+
+
+@pytest.mark.parametrize("env_name,alg", [("wander", "matched+shrink"), ("navigation", "judged-action"),
+                                          ("corridor", "q")])
+def test_robots_per_learner_match_a_loop(env_name, alg):
+    make_env, disc = ENVS[env_name]
+    B, R, T, E = 8, 4, 60, 12
+    A = make_env(1, 0).core.num_actions
+    fast = NavRunner(make_env(B, 11), algorithm(alg, disc.num_states, A), hparams(B // R), E, disc, robots_per_learner=R)
+    res = fast.run(max_steps=T)
+    records, tables = loop_oracle(make_env(B, 11), algorithm(alg, disc.num_states, A), hparams(B // R), E, disc, R, T)
+    assert any(len(rec) >= 4 for rec in records)
+    for l, rec in enumerate(records):
+        n = len(rec)
+        assert int(res.episodes_done[l]) == n
+        assert res.steps[l, :n].tolist() == [x[0] for x in rec]
+        torch.testing.assert_close(res.returns[l, :n], torch.tensor([x[1] for x in rec], dtype=torch.float32))
+        assert res.success[l, :n].tolist() == [x[2] for x in rec]
+        assert res.terminated[l, :n].tolist() == [x[3] for x in rec]
+    for key, t in tables.items():
+        torch.testing.assert_close(res.tables[key], t, atol=1e-5, rtol=0)
+
+
+def test_robot_keys():
+    keys = rng.stream_key(torch.arange(5), rng.STREAM_ACTION)
+    assert torch.equal(robot_keys(keys, 1), keys)
+    k = robot_keys(keys, 3).view(5, 3)
+    assert torch.equal(k[:, 0], keys)
+    assert k.unique().numel() == 15
+
+
+# ------------------------------------------------------------------ bad input
+def test_bad_input_is_refused_with_the_value():
+    env = GridNavEnv(4, task="wander", seed=0)
+    mq = make_qirl("matched+shrink")
+    with pytest.raises(ValueError, match="robots_per_learner 3 does not divide the env's 4 robots"):
+        NavRunner(env, mq, hparams(1), 5, WANDER, robots_per_learner=3)
+    with pytest.raises(ValueError, match="hparams has 3 learners but 4 robots / 2 per learner make 2"):
+        NavRunner(env, mq, hparams(3), 5, WANDER, robots_per_learner=2)
+    with pytest.raises(ValueError, match="reads 6 ranges but the env has 16"):
+        NavRunner(env, mq, hparams(4), 5, CORRIDOR)
+    with pytest.raises(ValueError, match="'navigation' task, not 'wander'"):
+        NavRunner(env, mq, hparams(4), 5, NAV)
+    with pytest.raises(ValueError, match="bearing from columns"):
+        NavRunner(GridNavEnv(4, task="navigation"), mq, hparams(4), 5,
+                  RangeDiscretizer(16, edges=(10.0,), bearing_sectors=8, bearing_columns=(17, 18)))
+    td = TDControl.__new__(TDControl)  # a model-based learner: no model of a navigation env
+    td.selection = "epsilon_greedy"
+    with pytest.raises(ValueError, match="does not run TDControl"):
+        NavRunner(env, td, hparams(4), 5, WANDER)
+    with pytest.raises(TypeError, match="GridNavEnv or CorridorEnv"):
+        NavRunner(object(), mq, hparams(4), 5, WANDER)
+    with pytest.raises(TypeError, match="RangeDiscretizer"):
+        NavRunner(env, mq, hparams(4), 5, lambda obs: obs)
+    with pytest.raises(ValueError, match=r"action_mask must be bool \[256, 8\]"):
+        NavRunner(env, mq, hparams(4), 5, WANDER, action_mask=torch.ones(256, 5, dtype=torch.bool))
+    with pytest.raises(ValueError, match="num_episodes"):
+        NavRunner(env, mq, hparams(4), 0, WANDER)
+
+
+def test_tables_are_checked_before_a_run():
+    r = NavRunner(GridNavEnv(2, task="wander", seed=0), make_qirl("matched+shrink"), hparams(2), 5, WANDER)
+    r.tables["amplitudes"][1, 7, 0] = float("nan")
+    with pytest.raises(ValueError, match="finite|NaN|non-finite"):
+        r.run(max_steps=3)
+    r.tables["values"] = torch.zeros(2, WANDER.num_states)
+    with pytest.raises(ValueError, match="replaced"):
+        r.run(max_steps=3)
+
+
+def test_kernel_refuses_a_bad_state_index():
+    """An index the kernel would read out of range (here a corrupted robot state) is refused with the value."""
+    r = NavRunner(GridNavEnv(2, task="wander", seed=0), QLearning(torch.ones(256, 8, dtype=torch.bool)), hparams(2), 5,
+                  WANDER)
+    r.step()
+    r.state["state"][1] = 999
+    with pytest.raises(ValueError, match=r"learner 1: .*outside \[0, S\) \(ERR_OBS: value 999\)"):
+        r.step()
+    with pytest.raises(RuntimeError, match="cannot go on"):
+        r.step()
