@@ -127,6 +127,8 @@ class NavRunner:
         select_mask = algorithm.action_mask if isinstance(algorithm, (QLearning, JudgedQiRL)) else self.action_mask
         self._select_mask = select_mask.cpu().to(torch.uint8).contiguous()
         self._table_specs = specs(self.tables)
+        self._table_ptrs = {name: (t.data_ptr(), t.shape, t.dtype) for name, t in self.tables.items()}
+        self._checked_versions = {name: t._version for name, t in self.tables.items()}  # fresh: valid
         i64, f32, u8 = torch.int64, torch.float32, torch.uint8
         self.keys = {s: robot_keys(rng.stream_key(self.hp.seed, s), R).contiguous() for s in
                      (rng.STREAM_ACTION, rng.STREAM_TRANSITION, rng.STREAM_EXPLORE, rng.STREAM_EXPLORE_ACTION)}
@@ -182,7 +184,7 @@ class NavRunner:
             if core.paths.shape[1] > _nav.MAX_PATH:
                 raise ValueError(f"the fast path sweeps at most {_nav.MAX_PATH} cells per move, step_size gives "
                                  f"{core.paths.shape[1]}")
-            tensors.update(cspace=c(core.cspace, u8), range_table=c(core.tables, f32), paths=c(core.paths, i64),
+            tensors.update(cspace=c(core.cspace, u8), range_table=c(core.tables.permute(0, 2, 3, 1), f32), paths=c(core.paths, i64),
                            free_cells=c(core.free_cells, i64), free_counts=c(core.free_counts, i64))
             self.env_state = {"xy": torch.zeros(B, 2, dtype=i64), "goal": torch.zeros(B, 2, dtype=i64),
                               "map_id": torch.zeros(B, dtype=i64), "t": torch.zeros(B, dtype=i64)}
@@ -310,10 +312,17 @@ class NavRunner:
                 "next_state": keep.get("next", st["state"].clone()), "active": active}
 
     def _check_tables(self) -> None:
-        check_tables(self.tables, self._table_specs, self.action_mask, "NavRunner.tables")
+        """The tables the kernel writes: the very tensors it points at (same storage, contiguous) and,
+        unless unchanged by torch since the last check (version counters; the kernel's own writes
+        do not count), finite and normalised."""
         for name, t in self.tables.items():
-            if not t.is_contiguous():
-                raise ValueError(f"table {name!r} must stay contiguous (the kernel writes it in place)")
+            if self._table_ptrs.get(name) != (t.data_ptr(), t.shape, t.dtype) or not t.is_contiguous():
+                raise ValueError(f"table {name!r} was replaced or reshaped; the kernel writes the runner's own "
+                                 "tables in place (modify them in place, e.g. with copy_)")
+        versions = {name: t._version for name, t in self.tables.items()}
+        if versions != self._checked_versions:
+            check_tables(self.tables, self._table_specs, self.action_mask, "NavRunner.tables")
+            self._checked_versions = versions
 
     def run(self, max_steps: int | None = None, check_every: int = 64) -> RunnerResult:
         """Step until every learner has finished its episodes (or ``max_steps`` more steps); the

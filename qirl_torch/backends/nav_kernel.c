@@ -49,8 +49,8 @@ enum { TASK_NAVIGATION = 0, TASK_WANDER = 1 };
     /* rewards, time limit */                                                                                \
     F(int64_t, max_steps) F(double, step_reward) F(double, goal_reward) F(double, collision_reward)           \
     F(double, survive_reward)                                                                                \
-    /* grid: task, maps [M, H, W] (cspace uint8), range tables [M, N, H, W] float32, paths [8, n_path, 2],   \
-       free cells [M, n_free] (flat y W + x) and their counts [M] */                                            \
+    /* grid: task, maps [M, H, W] (cspace uint8), range tables [M, H, W, N] float32 (sensors last), paths   \
+       [8, n_path, 2], free cells [M, n_free] (flat y W + x) and their counts [M] */                          \
     F(int64_t, task) F(int64_t, M) F(int64_t, H) F(int64_t, W) F(int64_t, n_path) F(int64_t, n_free)            \
     F(const uint8_t *, cspace) F(const float *, range_table) F(const int64_t *, paths)                       \
     F(const int64_t *, free_cells) F(const int64_t *, free_counts) F(double, goal_radius_sq)                 \
@@ -113,7 +113,8 @@ static int64_t nav_discretise(const NavJob *nv, const float *ranges, float cos_b
 static int64_t grid_observe(const NavJob *nv, int64_t b) {
     const int64_t m = nv->map_id[b], x = nv->xy[2 * b], y = nv->xy[2 * b + 1], H = nv->H, W = nv->W;
     float ranges[NAV_MAX_SENSORS], cos_b = 1.0f, sin_b = 0.0f;
-    for (int64_t i = 0; i < nv->n_ranges; i++) ranges[i] = nv->range_table[((m * nv->n_ranges + i) * H + y) * W + x];
+    const float *cell = nv->range_table + ((m * H + y) * W + x) * nv->n_ranges; /* one cache line per cell */
+    for (int64_t i = 0; i < nv->n_ranges; i++) ranges[i] = cell[i];
     if (nv->bearing_sectors) { /* GridWorld.observe: bearing = atan2 of (goal - xy) in float32 */
         float dx = (float)(nv->goal[2 * b] - x), dy = (float)(nv->goal[2 * b + 1] - y);
         float bearing = atan2f(dy, dx);
@@ -160,13 +161,17 @@ static inline void grid_sample_free(const NavJob *nv, int64_t m, double u, int64
 }
 
 /* GridWorld.reset of robot b from its 17 uniforms: start, then the first of 16 goal candidates at least
-   min_goal_distance away (else the farthest, the first on ties) */
+   min_goal_distance away (else the farthest, the first on ties). The wander task has no goal (nothing
+   reads it): there the goal is not sampled and stays as it was. */
 static int64_t grid_reset(const NavJob *nv, int64_t b) {
     const double *u = nv->reset_u64 + 17 * b;
     const int64_t m = nv->map_id[b];
     int64_t sx, sy, pick = -1, far = 0, cx[16], cy[16];
     double far_d = -INFINITY;
     grid_sample_free(nv, m, u[0], &sx, &sy);
+    nv->xy[2 * b] = sx, nv->xy[2 * b + 1] = sy;
+    nv->t[b] = 0;
+    if (nv->task == TASK_WANDER) return grid_observe(nv, b);
     for (int64_t c = 0; c < 16; c++) {
         grid_sample_free(nv, m, u[1 + c], &cx[c], &cy[c]);
         double dx = (double)(cx[c] - sx), dy = (double)(cy[c] - sy), d = sqrt(dx * dx + dy * dy);
@@ -174,9 +179,7 @@ static int64_t grid_reset(const NavJob *nv, int64_t b) {
         if (d > far_d) far_d = d, far = c;
     }
     pick = pick < 0 ? far : pick;
-    nv->xy[2 * b] = sx, nv->xy[2 * b + 1] = sy;
     nv->goal[2 * b] = cx[pick], nv->goal[2 * b + 1] = cy[pick];
-    nv->t[b] = 0;
     return grid_observe(nv, b);
 }
 
