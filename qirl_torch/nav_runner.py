@@ -135,7 +135,7 @@ class NavRunner:
         E = num_episodes
         z = lambda *shape, dtype=i64: torch.zeros(*shape, dtype=dtype)  # noqa: E731
         self.state = {
-            "state": z(B), "action": z(B), "reward": z(B, dtype=f32), "terminated": z(B, dtype=u8),
+            "state": z(B), "next_state": z(B), "action": z(B), "reward": z(B, dtype=f32), "terminated": z(B, dtype=u8),
             "truncated": z(B, dtype=u8), "episode_steps": z(B), "episode_return": z(B, dtype=f32),
             "episode": z(L), "finished": z(L, dtype=u8), "steps": z(L, E), "returns": z(L, E, dtype=f32),
             "success": z(L, E, dtype=u8), "rec_terminated": z(L, E, dtype=u8), "status": z(L), "status_value": z(L),
@@ -218,7 +218,7 @@ class NavRunner:
             tensors.update(reset_u32=self._reset_u, noise=self._noise, odom_noise=self._odom_noise)
         tensors.update(self.env_state)
         st = self.state
-        tensors.update(state=st["state"], action=st["action"], reward=st["reward"], terminated=st["terminated"],
+        tensors.update(state=st["state"], next_state=st["next_state"], action=st["action"], reward=st["reward"], terminated=st["terminated"],
                        truncated=st["truncated"], episode_steps=st["episode_steps"], episode_return=st["episode_return"],
                        episode=st["episode"], finished=st["finished"], rec_steps=st["steps"], rec_returns=st["returns"],
                        rec_success=st["success"], rec_terminated=st["rec_terminated"], status=st["status"],

@@ -41,7 +41,7 @@ class _NavJob(ctypes.Structure):
                 + [(n, _ptr) for n in ("target", "goal_xy", "start_pose", "start_jitter")]
                 + [("ultrasonic", _f64 * 5), ("infrared", _f64 * 5)]
                 + [(n, _ptr) for n in ("pose", "odom", "t", "reset_u64", "reset_u32", "noise", "odom_noise",
-                                       "state", "action", "reward", "terminated", "truncated", "episode_steps",
+                                       "state", "next_state", "action", "reward", "terminated", "truncated", "episode_steps",
                                        "episode_return", "episode", "finished", "rec_steps", "rec_returns",
                                        "rec_success", "rec_terminated")]
                 + [("counter", _i64), ("status", _ptr), ("status_value", _ptr)])

@@ -74,8 +74,10 @@ enum { TASK_NAVIGATION = 0, TASK_WANDER = 1 };
        noise [B, 2] float32 (or none) */                                                                     \
     F(const double *, reset_u64) F(const float *, reset_u32) F(const float *, noise)                         \
     F(const float *, odom_noise)                                                                             \
-    /* per robot: state index [B], out: action, reward, terminated, truncated [B]; episode steps, return */  \
-    F(int64_t *, state) F(int64_t *, action) F(float *, reward) F(uint8_t *, terminated)                     \
+    /* per robot: state index [B], out: next state index, action, reward, terminated, truncated [B];         \
+       episode steps, return */                                                                              \
+    F(int64_t *, state) F(int64_t *, next_state) F(int64_t *, action) F(float *, reward)                     \
+    F(uint8_t *, terminated)                                                                                 \
     F(uint8_t *, truncated) F(int64_t *, episode_steps) F(float *, episode_return)                           \
     /* per learner: episodes done [L], finished [L], records [L, E] */                                       \
     F(int64_t *, episode) F(uint8_t *, finished) F(int64_t *, rec_steps) F(float *, rec_returns)             \
@@ -123,8 +125,8 @@ static int64_t grid_observe(const NavJob *nv, int64_t b) {
     return nav_discretise(nv, ranges, cos_b, sin_b);
 }
 
-/* GridWorld.step for robot b; returns the next state index */
-static int64_t grid_step(const NavJob *nv, int64_t b, int64_t a, float *reward, uint8_t *term, uint8_t *trunc) {
+/* GridWorld.step for robot b without the observation (grid_observe) */
+static void grid_move(const NavJob *nv, int64_t b, int64_t a, float *reward, uint8_t *term, uint8_t *trunc) {
     const int64_t W = nv->W, H = nv->H, n = nv->n_path, m = nv->map_id[b];
     const int64_t x0 = nv->xy[2 * b], y0 = nv->xy[2 * b + 1], *path = nv->paths + a * n * 2;
     int64_t first = n - 1, collided = 0;
@@ -149,7 +151,6 @@ static int64_t grid_step(const NavJob *nv, int64_t b, int64_t a, float *reward, 
     }
     *term = collided || reached;
     *trunc = !*term && t >= nv->max_steps;
-    return grid_observe(nv, b);
 }
 
 /* GridWorld._sample_free with uniform u on map m: (x, y) */
@@ -294,37 +295,87 @@ static int64_t corridor_reset(const NavJob *nv, int64_t b) {
     return corridor_observe(nv, b);
 }
 
-/* ------------------------------------------------------------------ one lockstep step of a learner */
-static int64_t nav_learner_step(const Job *j, const NavJob *nv, int64_t l, int64_t *n_done) {
-    const int64_t S = j->S, A = j->A, R = nv->R, E = nv->E;
-    float *amp = j->amp ? j->amp + l * S * A * 2 : 0;
-    float *V = j->values ? j->values + l * S : 0;
-    float *Q = j->q ? j->q + l * S * A : 0;
-    const int active = !nv->finished[l];
-    int64_t err = NATIVE_OK, bad = 0;
-    float power[MAX_ACTIONS];
-    for (int64_t r = 0; r < R; r++) { /* every robot acts on the table as it is at the start of the step */
-        int64_t b = l * R + r, s = nv->state[b];
-        if (UNLIKELY(OUTSIDE(s, S))) {
-            err = ERR_OBS, bad = s;
-            goto fail;
-        }
-        err = learner_act(j, l, b, amp ? amp + s * A * 2 : 0, V, Q, s, nv->counter, power, &nv->action[b], &bad);
-        if (UNLIKELY(err)) goto fail;
+/* ------------------------------------------------------------------ one lockstep step */
+/* A step of learners [lo, hi) runs in blocks of about NAV_BLOCK robots, in three passes over a block:
+   act (every robot), move (every robot: the env step and the next state index), update (learner by
+   learner, robot 0 first). Learners are independent and each learner's robots all act before any of its
+   updates, so this is the order of the module header; the passes let the next robots' table rows and
+   range cells be prefetched (NAV_PREFETCH robots ahead) while the current ones are computed. */
+#define NAV_BLOCK 256
+#define NAV_PREFETCH 8
+
+static inline float *table_row(const Job *j, float *base, int64_t l, int64_t s, int64_t width) {
+    return base ? base + (l * j->S + s) * width : 0;
+}
+
+static inline void prefetch_row(const Job *j, const NavJob *nv, int64_t b, int next_state) {
+    int64_t l = b / nv->R, s = next_state ? nv->next_state[b] : nv->state[b];
+    if (OUTSIDE(s, j->S)) return;
+    if (j->amp) {
+        const float *row = table_row(j, j->amp, l, s, j->A * 2);
+        __builtin_prefetch(row), __builtin_prefetch(row + 2 * j->A - 1);
     }
-    for (int64_t r = 0; r < R; r++) { /* then moves and updates, robot 0 first */
-        int64_t b = l * R + r, s = nv->state[b], a = nv->action[b], next;
+    if (j->q) __builtin_prefetch(table_row(j, j->q, l, s, j->A));
+    if (j->values) __builtin_prefetch(j->values + l * j->S + s);
+}
+
+/* the act pass: robots [b0, b1); 0, or the first failing learner's error (its status set) */
+static int64_t nav_act(const Job *j, const NavJob *nv, int64_t b0, int64_t b1) {
+    const int64_t S = j->S, A = j->A;
+    float power[MAX_ACTIONS];
+    int64_t err = NATIVE_OK;
+    for (int64_t b = b0; b < b1; b++) {
+        if (b + NAV_PREFETCH < b1) prefetch_row(j, nv, b + NAV_PREFETCH, 0);
+        int64_t l = b / nv->R, s = nv->state[b], bad = 0, e;
+        if (UNLIKELY(OUTSIDE(s, S))) e = ERR_OBS, bad = s;
+        else
+            e = learner_act(j, l, b, table_row(j, j->amp, l, s, A * 2), j->values ? j->values + l * S : 0,
+                            j->q ? j->q + l * S * A : 0, s, nv->counter, power, &nv->action[b], &bad);
+        if (UNLIKELY(e)) {
+            nv->status[l] = e, nv->status_value[l] = bad;
+            err = err ? err : e;
+        }
+    }
+    return err;
+}
+
+/* the move pass: robots [b0, b1) take their actions; next_state, reward, terminated, truncated */
+static void nav_move(const NavJob *nv, int64_t b0, int64_t b1) {
+    for (int64_t b = b0; b < b1; b++) {
         float reward;
         uint8_t term, trunc;
-        next = nv->env == NAV_GRID ? grid_step(nv, b, a, &reward, &term, &trunc)
-                                   : corridor_step(nv, b, a, &reward, &term, &trunc);
+        if (nv->env == NAV_GRID) { /* the move now, the range cell it lands on fetched for the pass below */
+            grid_move(nv, b, nv->action[b], &reward, &term, &trunc);
+            __builtin_prefetch(nv->range_table + ((nv->map_id[b] * nv->H + nv->xy[2 * b + 1]) * nv->W + nv->xy[2 * b]) *
+                                                     nv->n_ranges);
+        } else {
+            nv->next_state[b] = corridor_step(nv, b, nv->action[b], &reward, &term, &trunc);
+        }
         nv->reward[b] = reward, nv->terminated[b] = term, nv->truncated[b] = trunc;
+    }
+    if (nv->env == NAV_GRID)
+        for (int64_t b = b0; b < b1; b++) nv->next_state[b] = grid_observe(nv, b);
+}
+
+/* the update pass of learner l (its robots in order) and its records; 0 or an ERR_ code (status set) */
+static int64_t nav_update(const Job *j, const NavJob *nv, int64_t l, int64_t b1, int64_t *n_done) {
+    const int64_t S = j->S, A = j->A, R = nv->R, E = nv->E;
+    float *V = j->values ? j->values + l * S : 0, *Q = j->q ? j->q + l * S * A : 0, power[MAX_ACTIONS];
+    const int active = !nv->finished[l];
+    for (int64_t r = 0; r < R; r++) {
+        int64_t b = l * R + r, s = nv->state[b], a = nv->action[b], next = nv->next_state[b], bad = 0;
+        if (b + NAV_PREFETCH < b1) prefetch_row(j, nv, b + NAV_PREFETCH, 1);
+        float reward = nv->reward[b];
+        uint8_t term = nv->terminated[b], trunc = nv->truncated[b];
         if (active) {
-            float *row = amp ? amp + s * A * 2 : 0, delta;
+            float *row = table_row(j, j->amp, l, s, A * 2), delta;
             if (row) /* the row as the previous robots' updates left it */
                 for (int64_t x = 0; x < A; x++) power[x] = row[2 * x] * row[2 * x] + row[2 * x + 1] * row[2 * x + 1];
-            err = learner_update(j, l, row, power, V, Q, s, a, reward, next, term, &delta, &bad);
-            if (UNLIKELY(err)) goto fail;
+            int64_t err = learner_update(j, l, row, power, V, Q, s, a, reward, next, term, &delta, &bad);
+            if (UNLIKELY(err)) {
+                nv->status[l] = err, nv->status_value[l] = bad;
+                return err;
+            }
             nv->episode_steps[b] += 1;
             nv->episode_return[b] += reward;
             if (term || trunc) { /* EnvRunner._record; episodes past E (R > 1, last step) are not recorded */
@@ -343,11 +394,7 @@ static int64_t nav_learner_step(const Job *j, const NavJob *nv, int64_t l, int64
         *n_done += term || trunc;
     }
     if (nv->episode[l] >= E) nv->finished[l] = 1;
-    nv->status[l] = NATIVE_OK;
     return NATIVE_OK;
-fail:
-    nv->status[l] = err, nv->status_value[l] = bad;
-    return err;
 }
 
 /* ------------------------------------------------------------------ entry points */
@@ -355,8 +402,14 @@ fail:
    whose episode ended (terminated or truncated), or -1 when a learner failed (status, status_value).
    After a failure the step is incomplete: the runner must not go on. */
 int64_t qirl_nav_step(const Job *j, const NavJob *nv, int64_t lo, int64_t hi) {
-    int64_t n_done = 0, failed = 0;
-    for (int64_t l = lo; l < hi; l++) failed += nav_learner_step(j, nv, l, &n_done) != NATIVE_OK;
+    int64_t n_done = 0, failed = 0, R = nv->R, per_block = NAV_BLOCK / R > 1 ? NAV_BLOCK / R : 1;
+    for (int64_t l = lo; l < hi; l++) nv->status[l] = NATIVE_OK;
+    for (int64_t l0 = lo; l0 < hi; l0 += per_block) {
+        int64_t l1 = l0 + per_block < hi ? l0 + per_block : hi, b0 = l0 * R, b1 = l1 * R;
+        if (UNLIKELY(nav_act(j, nv, b0, b1))) return -1; /* nothing moved in this block */
+        nav_move(nv, b0, b1);
+        for (int64_t l = l0; l < l1; l++) failed += nav_update(j, nv, l, b1, &n_done) != NATIVE_OK;
+    }
     return failed ? -1 : n_done;
 }
 
