@@ -118,6 +118,70 @@ def summarise(runs: dict, etas) -> list[dict]:
     return rows
 
 
+def plot_curves(task: str, runs: dict, out: str) -> str:
+    """Learning curves of one task against episodes, all etas pooled: the fraction of learners
+    within 10 % of V* (band: 95 % normal interval) and the greedy policy's value at the start over
+    abs(V*) (median, band: interquartile range over the learners). Returns the path written."""
+    fig, (ax, ax_v) = plt.subplots(1, 2, figsize=(12, 4.2))
+    colours = plt.get_cmap("tab20").colors
+    for i, (method, r) in enumerate(runs.items()):
+        if not r["curve"]:
+            continue
+        x = np.array([c[0] for c in r["curve"]])
+        values = np.array(r["curve_values"])  # [T, B]
+        v_star = np.array(r["v_star"])
+        close = np.abs(values - v_star) <= 0.1 * np.abs(v_star) + 1e-9
+        style = dict(color=colours[i % 20], ls="--" if method in BASELINES else "-", lw=1.3, label=method)
+        y = close.astype(np.float64)
+        mean, half = y.mean(1), 1.96 * y.std(1, ddof=1) / np.sqrt(y.shape[1])
+        ax.plot(x, mean, **style)
+        ax.fill_between(x, mean - half, mean + half, color=style["color"], alpha=0.15, lw=0)
+        low, mid, high = np.percentile(values / np.abs(v_star).clip(1e-12), [25, 50, 75], axis=1)
+        ax_v.plot(x, mid, **style)
+        ax_v.fill_between(x, low, high, color=style["color"], alpha=0.12, lw=0)
+    ax.set(xlabel="episodes (mean over learners)", ylabel="fraction within 10 % of V*", title=task, ylim=(-0.02, 1.02))
+    sign = float(np.sign(np.mean(runs[next(iter(runs))]["v_star"])))
+    ax_v.axhline(sign, color="k", ls=":", lw=1, label="optimal")
+    low = -3.0 if sign < 0 else -0.02  # the cliff's worst learners (thousands below) would flatten the rest
+    ax_v.set(xlabel="episodes (mean over learners)", ylabel="greedy value / abs(V*) (median, IQR; cut at -3)"
+             if sign < 0 else "greedy value / V* (median, IQR)", title=task, ylim=(low, 1.05 if sign > 0 else -0.9))
+    ax_v.legend(fontsize=7, ncol=2)
+    fig.tight_layout()
+    path = os.path.join(out, f"curves_{task}.png")
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _cell(row) -> str:
+    return f"{row['p']:.2f} [{row['lo']:.2f}, {row['hi']:.2f}]"
+
+
+def markdown_tables(results: dict) -> str:
+    """One table per task: per method, the three metrics over all etas (95 % CIs) and "within 10 %"
+    per eta, the best eta's in bold."""
+    out = []
+    for task, res in results.items():
+        summary = res["summary"]
+        etas = sorted({r["eta"] for r in summary if r["eta"] != "all"})
+        methods = list(dict.fromkeys(r["method"] for r in summary))
+        gym_id, kwargs, _, _ = TASKS[task]
+        out.append(f"### {task}: {gym_id} {kwargs or ''} ({res['episodes']} episodes, time limit {res['max_steps']})\n")
+        out.append("| method | optimal, all etas | within 10 %, all etas | value / abs(V*) (mean) | "
+                   + " | ".join(f"within 10 % at eta {e:g}" for e in etas) + " | seconds |")
+        out.append("|" + "---|" * (5 + len(etas)))
+        for m in methods:
+            get = {(r["eta"], r["metric"]): r for r in summary if r["method"] == m}
+            per_eta = [get[(e, "close")]["p"] for e in etas]
+            best = max(per_eta)
+            cells = [f"**{p:.2f}**" if p == best else f"{p:.2f}" for p in per_eta]
+            out.append(f"| {m} | {_cell(get[('all', 'optimal')])} | {_cell(get[('all', 'close')])} | "
+                       f"{_cell(get[('all', 'value/|V*|')])} | " + " | ".join(cells)
+                       + f" | {res['runs'][m]['seconds']:.0f} |" if "runs" in res else " |")
+        out.append("")
+    return "\n".join(out)
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--tasks", nargs="+", default=list(TASKS), choices=list(TASKS))
@@ -128,7 +192,19 @@ def main():
     ap.add_argument("--segment", type=int, default=2000, help="lockstep steps between curve evaluations")
     ap.add_argument("--quick", action="store_true", help="two tasks, three methods, 4 seeds, 10 %% of the episodes")
     ap.add_argument("--out", default=os.path.join("outputs", "standard_tasks"))
+    ap.add_argument("--report", metavar="RESULTS_JSON",
+                    help="only redraw the curves and rewrite tables.md from an earlier results.json")
     args = ap.parse_args()
+    if args.report:
+        with open(args.report) as fh:
+            results = json.load(fh)["results"]
+        for task, res in results.items():
+            print(f"wrote {plot_curves(task, res['runs'], os.path.dirname(args.report))}")
+        path = os.path.join(os.path.dirname(args.report), "tables.md")
+        with open(path, "w") as fh:
+            fh.write(markdown_tables(results))
+        print(f"wrote {path}")
+        return
     if args.quick:
         args.tasks, args.methods, args.seeds, args.etas, args.episodes_scale = (
             ["cliff", "fl4"], ["matched+shrink", "judged", "q-epsilon"], 4, [0.1, 0.5], 0.1)
@@ -144,24 +220,15 @@ def main():
             print(f"{task:6s} {method:15s} optimal {np.mean(r['optimal']):.3f} within10% {np.mean(r['close']):.3f} "
                   f"({r['backend']}, {r['seconds']:.1f} s)", flush=True)
         results[task] = dict(episodes=episodes, max_steps=max_steps, runs=runs, summary=summarise(runs, args.etas))
-        fig, (ax, ax_v) = plt.subplots(1, 2, figsize=(11, 4))
-        for method, r in runs.items():
-            x, close, value = zip(*r["curve"]) if r["curve"] else ((), (), ())
-            ax.plot(x, close, label=method)
-            ax_v.plot(x, value, label=method)
-        ax.set(xlabel="episodes (mean over learners)", ylabel="fraction within 10 % of V*", title=task, ylim=(-0.02, 1.02))
-        v_star = float(np.mean(runs[next(iter(runs))]["v_star"]))
-        ax_v.axhline(v_star, color="k", ls=":", lw=1, label="V* (mean over starts)")
-        ax_v.set(xlabel="episodes (mean over learners)", ylabel="greedy policy's value at the start (mean)", title=task)
-        ax_v.legend(fontsize=7)
-        fig.tight_layout()
-        path = os.path.join(args.out, f"curves_{task}.png")
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
+        path = plot_curves(task, runs, args.out)
         print(f"wrote {path}")
     path = os.path.join(args.out, "results.json")
     with open(path, "w") as fh:
         json.dump(dict(args=vars(args), gamma=GAMMA, results=results), fh)
+    print(f"wrote {path}")
+    path = os.path.join(args.out, "tables.md")
+    with open(path, "w") as fh:
+        fh.write(markdown_tables(results))
     print(f"wrote {path}")
 
 
