@@ -8,7 +8,10 @@ seeds, after a few warm-up steps; and the ratio. ``--robots R`` adds NavRunner r
 per learner (B / R learners; the rate counts robot-steps, each one table update).
 
 Run: ``OMP_NUM_THREADS=2 python benchmarks/env_learning.py [--threads 2] [--batch 1024 4096]
-[--steps 200] [--oracle-steps 20] [--json out.json]``.
+[--steps 200] [--oracle-steps 20] [--update-frames 4096] [--json out.json]``.
+
+``--update-frames``: also TorchRL's ``TabularUpdate`` on one shared table, ``backend="readable"``
+(one core call per transition) vs ``"native"`` (the batch in one C call), frames/s.
 """
 
 import argparse
@@ -35,6 +38,9 @@ parser.add_argument("--oracle-steps", type=int, default=20, help="timed EnvRunne
 parser.add_argument("--algorithms", nargs="+", default=["matched+shrink", "judged-action", "q"])
 parser.add_argument("--envs", nargs="+", default=["wander", "navigation", "corridor"])
 parser.add_argument("--robots", type=int, default=64, help="also NavRunner with this many robots per learner (0: no)")
+parser.add_argument("--update-frames", type=int, default=4096,
+                    help="also time TorchRL's TabularUpdate on one shared table, readable vs native, on a batch "
+                         "of this many frames (0: no)")
 parser.add_argument("--json", default=None)
 args = parser.parse_args()
 torch.set_num_threads(args.threads)
@@ -97,6 +103,37 @@ for env_name in args.envs:
                              "navrunner_steps_per_s": new_r})
                 print(f"{env_name:10s} {alg:15s} B={B:5d} R={R:<3d} NavRunner {new_r:9.3g} robot-steps/s "
                       f"({B // R} learners)", flush=True)
+if args.update_frames:
+    # TorchRL's TabularUpdate on one shared table (256 states, 8 actions, matched+shrink): a [64, T]
+    # batch of random transitions (frames = 64 T), readable (one core call per transition) vs native
+    # (one C call), frames/s; compare with NavRunner's R = 64 rows above (one table per 64 robots).
+    from tensordict import TensorDict
+
+    from qirl_torch.torchrl import LearnerTables, TabularUpdate
+
+    S, A, N = 256, 8, 64
+    T = max(1, args.update_frames // N)
+    g = torch.Generator().manual_seed(0)
+    nxt = lambda: TensorDict({"observation": torch.randint(0, S, (N, T), generator=g),  # noqa: E731
+                              "reward": torch.where(torch.rand(N, T, 1, generator=g) < 0.05, -100.0, 1.0),
+                              "terminated": torch.rand(N, T, 1, generator=g) < 0.05}, batch_size=[N, T])
+    batch = TensorDict({"observation": torch.randint(0, S, (N, T), generator=g),
+                        "action": torch.randint(0, A, (N, T), generator=g), "next": nxt()}, batch_size=[N, T])
+    batch["next", "done"] = batch["next", "terminated"]
+    mask = torch.ones(S, A, dtype=torch.bool)
+    hp1 = Hyperparameters.create(1, eta=0.1, gamma=0.99, epsilon=0.1)
+    for backend in ("readable", "native"):
+        update = TabularUpdate(LearnerTables(make_qirl("matched+shrink"), mask), hp1, compute_advantage=False,
+                               backend=backend)
+        update(batch.clone())  # warm-up
+        reps = 1 if backend == "readable" else 20
+        t0 = time.perf_counter()
+        for _ in range(reps):
+            update(batch.clone())
+        fps = N * T * reps / (time.perf_counter() - t0)
+        rows.append({"case": "TabularUpdate shared table", "backend": backend, "frames": N * T, "threads": args.threads,
+                     "frames_per_s": fps})
+        print(f"TabularUpdate, shared table, matched+shrink, {N}x{T} frames, {backend:8s}: {fps:9.3g} frames/s", flush=True)
 if args.json:
     with open(args.json, "w") as fh:
         json.dump({"nproc": os.cpu_count(), "torch": torch.__version__, "machine": platform.processor() or platform.machine(),

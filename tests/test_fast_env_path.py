@@ -221,3 +221,57 @@ def test_kernel_refuses_a_bad_state_index():
         r.step()
     with pytest.raises(RuntimeError, match="cannot go on"):
         r.step()
+
+
+# ------------------------------------------------------------------ TorchRL TabularUpdate on a shared table
+@pytest.mark.parametrize("name", ["matched+shrink", "judged-action", "q", "paper"])
+def test_tabular_update_native_equals_the_transition_loop(name):
+    """backend='native' applies a [N, T] batch to a shared table in one C call, in the order (t, n)
+    of the readable loop: same tables to float rounding, same statistics."""
+    from tensordict import TensorDict
+
+    from qirl_torch.torchrl import LearnerTables, TabularUpdate
+
+    S, A, N, T = 64, 4, 5, 30  # a few updates per row: rounding differences stay at float level
+    g = torch.Generator().manual_seed(0)
+    mask = torch.ones(S, A, dtype=torch.bool)
+    mask[3, 1:] = False  # a state with one action
+    alg = (lambda: QLearning(mask)) if name == "q" else (lambda: make_qirl(name))
+    if name == "paper":
+        from qirl_torch.qirl import QiRL
+
+        alg = QiRL
+    obs = torch.randint(0, S, (N, T), generator=g)
+    action = torch.where(obs == 3, 0, torch.randint(0, A, (N, T), generator=g))
+    nxt = torch.randint(0, S, (N, T), generator=g)
+    reward = torch.randint(-3, 4, (N, T, 1), generator=g).float() * 40
+    term = torch.rand(N, T, 1, generator=g) < 0.2
+    mask_t = torch.rand(N, T, generator=g) < 0.9
+    batch = TensorDict({"observation": obs, "action": action, ("collector", "mask"): mask_t,
+                        "next": TensorDict({"observation": nxt, "reward": reward, "terminated": term, "done": term},
+                                           batch_size=[N, T])}, batch_size=[N, T])
+    hp = Hyperparameters.create(1, eta=0.3, gamma=0.9, epsilon=0.2)
+    out = {}
+    for backend in ("readable", "native"):
+        tables = LearnerTables(alg(), mask)
+        update = TabularUpdate(tables, hp, compute_advantage=False, backend=backend)
+        stats = [update(batch.clone()) for _ in range(2)]
+        out[backend] = (tables.core_tables(), stats, int(update.updates))
+    (ta, sa, ua), (tb, sb, ub) = out["readable"], out["native"]
+    assert ua == ub == 2 * int(mask_t.sum())
+    for key in ta:
+        torch.testing.assert_close(tb[key], ta[key], atol=1e-5, rtol=0)
+    for a, b in zip(sa, sb):
+        assert set(a.keys()) == set(b.keys())
+        for key in a.keys():
+            torch.testing.assert_close(b[key], a[key], atol=1e-5, rtol=1e-5)
+
+
+def test_tabular_update_native_refuses_what_it_cannot_run():
+    from qirl_torch.torchrl import LearnerTables, TabularUpdate
+
+    mask = torch.ones(4, 2, dtype=torch.bool)
+    with pytest.raises(ValueError, match="one shared table"):
+        TabularUpdate(LearnerTables(make_qirl("matched"), mask, num_learners=2), backend="native")
+    with pytest.raises(ValueError, match="backend must be"):
+        TabularUpdate(LearnerTables(make_qirl("matched"), mask), backend="fast")

@@ -684,5 +684,58 @@ def amplify(amplitudes: torch.Tensor, action: torch.Tensor, iterations, phi1=mat
     return torch.view_as_complex(out)
 
 
-__all__ = ["NativeRunner", "amplify", "available", "cache_file", "library", "supports", "supports_learner",
+def apply_transitions(algorithm, tables: dict, hp, action_mask: torch.Tensor, obs: torch.Tensor, action: torch.Tensor,
+                      reward: torch.Tensor, next_obs: torch.Tensor, terminated: torch.Tensor) -> dict:
+    """The transitions ``[n]`` applied in order to one learner's tables, in place, in C
+    (``qirl_native_apply``): each reads the tables as the previous one left them, as n calls of
+    ``algorithm.update`` on one-transition batches do (to float rounding). ``tables``: the
+    algorithm's tables with one learner (``[1, S, A]`` complex64 amplitudes, ``[1, S]`` float32
+    values, ``[1, S, A]`` float32 Q; contiguous CPU tensors), ``hp`` of batch 1, ``action_mask``
+    bool ``[S, A]`` (A(s) of QiRL; the baselines use their own); ``obs``, ``action``, ``next_obs``
+    int64, ``reward`` float, ``terminated`` bool, all ``[n]``. Returns ``{"td_error", "prob",
+    "iterations"}`` ``[n]`` (those the algorithm's update reports). ``ValueError`` naming the
+    transition and the value for an index out of range or a masked action; the transitions before
+    it were applied."""
+    if type(algorithm) is TDControl or not supports(algorithm):
+        raise ValueError(f"apply_transitions does not run {algorithm!r}")
+    if hp.batch_size != 1:
+        raise ValueError(f"apply_transitions updates one learner's tables, hp has {hp.batch_size}")
+    lib = library()
+    if not getattr(lib, "_apply_declared", False):
+        lib.qirl_native_apply.argtypes = [ctypes.POINTER(_Job), _i64, _i64] + [_ptr] * 9
+        lib.qirl_native_apply.restype = _i64
+        lib._apply_declared = True
+    S, A = action_mask.shape
+    layout = {"amplitudes": (torch.complex64, (1, S, A)), "values": (torch.float32, (1, S)),
+              "q": (torch.float32, (1, S, A))}
+    keep, job = [], _Job()
+    ptr = lambda t: (keep.append(t), t.data_ptr())[1]  # noqa: E731
+    job.S, job.A, job.K, job.E, job.max_episode_steps = S, A, 1, 1, 1
+    set_algorithm(job, algorithm, hp)
+    for name in ("amplitudes", "values", "q"):
+        if name in tables:
+            t = _check_buffer(tables[name], f"table {name!r}", *layout[name])
+            setattr(job, {"amplitudes": "amp"}.get(name, name), ptr(torch.view_as_real(t) if name == "amplitudes" else t))
+    select_mask = algorithm.action_mask if isinstance(algorithm, (QLearning, JudgedQiRL)) else action_mask
+    job.action_mask = ptr(_check_buffer(_c(select_mask.cpu(), torch.uint8), "action_mask", torch.uint8, (S, A)))
+    for name in ("eta", "gamma", "k", "phi1", "phi2", "epsilon", "temperature"):
+        setattr(job, name, ptr(_c(getattr(hp, name).cpu(), torch.float64)))
+    n = obs.numel()
+    args = [ptr(_c(x.reshape(-1).cpu(), dtype)) for x, dtype in ((obs, torch.int64), (action, torch.int64),
+                                                                  (reward, torch.float32), (next_obs, torch.int64),
+                                                                  (terminated, torch.uint8))]
+    td, prob, iters, info = torch.zeros(n), torch.zeros(n), torch.zeros(n, dtype=torch.int64), (_i64 * 2)()
+    code = lib.qirl_native_apply(ctypes.byref(job), 0, n, *args, td.data_ptr(), prob.data_ptr(), iters.data_ptr(), info)
+    if code:
+        name, text = _error(lib, code)
+        raise ValueError(f"apply_transitions: transition {info[0]}: {text} ({name}: value {info[1]})")
+    out = {"td_error": td}
+    if "amplitudes" in tables:
+        out["prob"] = prob
+        if job.algorithm in (_ALG["qirl"], _ALG["matched"]):
+            out["iterations"] = iters
+    return out
+
+
+__all__ = ["NativeRunner", "amplify", "apply_transitions", "available", "cache_file", "library", "supports", "supports_learner",
            "unavailable_reason"]

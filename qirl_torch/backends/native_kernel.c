@@ -750,6 +750,57 @@ int64_t qirl_native_amplify(const float *rows, float *out, const int64_t *action
     return NATIVE_OK;
 }
 
+/* ------------------------------------------------------------------ transitions into one table */
+/* Applies n transitions to learner bi's tables one after another, in order, each reading the tables as
+   the previous one left them (the TorchRL TabularUpdate on a shared table; qirl_torch/backends/native.py
+   apply_transitions). s, a, next [n] int64, r [n] float32, term [n] uint8. Out per transition: td_error
+   (r + gamma V(s') - V(s), or the Q-learning error, before the update), prob (|alpha_a|^2 before it;
+   QiRL kinds) and iterations (QiRL: L; matched: 1 where the row changed). Returns 0, or an ERR_ code
+   with the transition in info[0] and the offending value in info[1]; the transitions before it were
+   applied, that one and the later ones not. */
+int64_t qirl_native_apply(const Job *j, int64_t bi, int64_t n, const int64_t *s, const int64_t *a, const float *r,
+                          const int64_t *next, const uint8_t *term, float *td_error, float *prob, int64_t *iters,
+                          int64_t *info) {
+    const int64_t S = j->S, A = j->A;
+    if (S < 1 || A < 1 || A > MAX_ACTIONS) return info[0] = 0, info[1] = A, ERR_JOB;
+    float *amp = j->amp ? j->amp + bi * S * A * 2 : 0;
+    float *V = j->values ? j->values + bi * S : 0;
+    float *Q = j->q ? j->q + bi * S * A : 0;
+    const float gamma = (float)j->gamma[bi];
+    const int q_kind = j->algorithm == ALG_Q || j->algorithm == ALG_JUDGED;
+    for (int64_t i = 0; i < n; i++) {
+        const int64_t si = s[i], ai = a[i], ni = next[i];
+        if (UNLIKELY(OUTSIDE(si, S))) return info[0] = i, info[1] = si, ERR_OBS;
+        if (UNLIKELY(OUTSIDE(ai, A))) return info[0] = i, info[1] = ai, ERR_ACTION;
+        if (UNLIKELY(!j->action_mask[si * A + ai])) return info[0] = i, info[1] = ai, ERR_ACTION_MASKED;
+        if (UNLIKELY(OUTSIDE(ni, S))) return info[0] = i, info[1] = ni, ERR_NEXT_STATE;
+        float *row = amp ? amp + si * A * 2 : 0, power[MAX_ACTIONS], before[2 * MAX_ACTIONS], delta;
+        if (row)
+            for (int64_t x = 0; x < A; x++) {
+                power[x] = row[2 * x] * row[2 * x] + row[2 * x + 1] * row[2 * x + 1];
+                before[2 * x] = row[2 * x], before[2 * x + 1] = row[2 * x + 1];
+            }
+        if (q_kind) { /* baselines.q_learning_update_'s error */
+            float q_next = -INFINITY;
+            for (int64_t x = 0; x < A; x++)
+                if (j->action_mask[ni * A + x] && Q[ni * A + x] > q_next) q_next = Q[ni * A + x];
+            if (term[i]) q_next = 0.0f;
+            td_error[i] = r[i] + gamma * q_next - Q[si * A + ai];
+        } else { /* value.td0_update_'s error */
+            td_error[i] = r[i] + gamma * (term[i] ? 0.0f : V[ni]) - V[si];
+        }
+        int64_t bad = 0, err = learner_update(j, bi, row, power, V, Q, si, ai, r[i], ni, term[i], &delta, &bad);
+        if (UNLIKELY(err)) return info[0] = i, info[1] = bad, err;
+        prob[i] = row ? power[ai] : 0.0f;
+        iters[i] = 0;
+        if (j->algorithm == ALG_QIRL)
+            iters[i] = iterations(j, r[i], term[i] ? 0.0f : V[ni], power[ai], j->k[bi]);
+        else if (j->algorithm == ALG_MATCHED)
+            for (int64_t x = 0; x < 2 * A; x++) iters[i] |= row[x] != before[x];
+    }
+    return NATIVE_OK;
+}
+
 /* ------------------------------------------------------------------ the navigation envs */
 /* The fast env-learning path (the navigation envs fused with the learner's step) shares this file's
    learner step; it lives in its own file, compiled into the same library. */

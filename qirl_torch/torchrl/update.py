@@ -53,6 +53,10 @@ class TabularUpdate(LossModule):
         hparams: :class:`Hyperparameters` of batch ``L`` (eta, gamma, k, phi1, phi2, ...).
         observation_encoding: ``"index"`` or ``"one_hot"`` (as the policy's).
         compute_advantage: run the value estimator (TD0 by default) on the batch before the update.
+        backend: ``"readable"`` (one ``algorithm.update`` call per transition on a shared table) or
+            ``"native"`` (a shared table only: the whole batch in one C call,
+            :func:`qirl_torch.backends.native.apply_transitions`, same order and semantics, to float
+            rounding; CPU, the native backend's learners and dtypes).
 
     ``forward(batch)`` returns a TensorDict (batch size ``[]``) with ``td_error`` (mean of
     r + gamma V(s') - V(s), each computed just before its own update), ``abs_td_error``,
@@ -80,7 +84,7 @@ class TabularUpdate(LossModule):
     default_value_estimator = ValueEstimators.TD0
 
     def __init__(self, tables: LearnerTables, hparams: Hyperparameters | None = None, *,
-                 observation_encoding: str = "index", compute_advantage: bool = True):
+                 observation_encoding: str = "index", compute_advantage: bool = True, backend: str = "readable"):
         super().__init__()
         if not isinstance(tables, LearnerTables):
             raise TypeError(f"tables must be a LearnerTables, got {type(tables).__name__}")
@@ -92,6 +96,16 @@ class TabularUpdate(LossModule):
             raise ValueError(f"hparams has {hparams.batch_size} learners but the tables have {L}")
         if observation_encoding not in ("index", "one_hot"):
             raise ValueError(f"observation_encoding must be 'index' or 'one_hot', got {observation_encoding!r}")
+        if backend not in ("readable", "native"):
+            raise ValueError(f"backend must be 'readable' or 'native', got {backend!r}")
+        if backend == "native":
+            from ..backends import native
+
+            if tables.per_learner or tables.action_mask.device.type != "cpu" or not native.supports(tables.algorithm):
+                raise ValueError("backend='native' needs one shared table on the CPU and a learner the native kernel "
+                                 f"runs, got per_learner={tables.per_learner}, {tables.action_mask.device}, "
+                                 f"{tables.algorithm!r}")
+        self.backend = backend
         self.tables = tables
         self.algorithm = tables.algorithm
         self.hparams = hparams
@@ -177,6 +191,16 @@ class TabularUpdate(LossModule):
                                                    terminated[:, t], a_t))
             weight = torch.ones_like(obs, dtype=torch.float64) if active is None else active.to(torch.float64)
             stacked = {key: torch.stack([i[key] for i in infos], -1) for key in infos[0]}
+        elif self.backend == "native":  # shared table, order (t, n), in one C call
+            from ..backends import native
+
+            o, a, r, no, te = (x.reshape(-1, T).t().reshape(-1) for x in (obs, action, reward, next_obs, terminated))
+            if active is not None:
+                keep = active.reshape(-1, T).t().reshape(-1)
+                o, a, r, no, te = (x[keep] for x in (o, a, r, no, te))
+            stacked = native.apply_transitions(self.algorithm, tables, hp, self.tables.action_mask, o, a, r, no, te)
+            stacked = stacked if o.numel() else {}
+            weight = torch.ones(o.numel(), dtype=torch.float64)
         else:  # shared table: one transition at a time, order (t, n)
             o, a, r, no, te = (x.reshape(-1, T) for x in (obs, action, reward, next_obs, terminated))
             act = None if active is None else active.reshape(-1, T)
