@@ -27,8 +27,8 @@ spec bounds):
   of 128 per batch, Adam.
 * ``ppo``: ``ProbabilisticActor`` (Categorical) + ``ValueOperator``, ``GAE`` (gamma 0.99, lambda
   0.95), ``ClipPPOLoss`` (clip 0.2, entropy 0.01), 4 epochs of 4 minibatches per batch, Adam.
-* ``tabular``: tabular QiRL in the library's default configuration (``make_qirl()`` =
-  "matched+shrink", k = 0.01, gamma 0.99, eta = 0.1 as in docs/envs.md; "lr x" scales eta) on the
+* ``tabular``: tabular QiRL in the configuration that was the library's default when this ran
+  (``make_qirl("matched+shrink")``, k = 0.01, gamma 0.99, eta = 0.1 as in docs/envs.md; "lr x" scales eta) on the
   state index written by ``qirl_envs.DiscretizeObservation`` (see :func:`discretizer`), with
   ``qirl_torch.torchrl``'s ``qirl_policy`` / ``TabularUpdate`` / ``make_collector``. **One table
   shared by all robots** (``LearnerTables(..., num_learners=None)``), as the networks are trained
@@ -218,8 +218,8 @@ def train_tabular(env, frames, fpb, lr, hidden, seed):
     disc = discretizer(env)
     denv = TransformedEnv(env, DiscretizeObservation(disc, out_key="state"))  # keeps "observation"
     mask = torch.ones(disc.num_states, env.action_spec.space.n, dtype=torch.bool)
-    tables = LearnerTables(make_qirl(), mask)  # one table shared by all robots
-    hp = Hyperparameters.create(1, eta=lr, gamma=0.99, seed=seed, **config_hyperparameters())
+    tables = LearnerTables(make_qirl("matched+shrink"), mask)  # one table shared by all robots
+    hp = Hyperparameters.create(1, eta=lr, gamma=0.99, seed=seed, **config_hyperparameters("matched+shrink"))
     policy = qirl_policy(tables, hp, env=denv, in_keys=["state"])
     update = TabularUpdate(tables, hp)
     update.set_keys(observation="state")

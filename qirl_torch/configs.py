@@ -67,8 +67,10 @@ class MatchedQiRL(QiRL):
 CONFIGURATIONS = ("paper", "paper+cap", "matched", "matched+shrink", "matched-soft", "judged", "judged-fast",
                   "judged-action", "judged-action-fast")
 
-#: The library's default configuration (the evidence is in docs/results-robustness.md).
-DEFAULT_CONFIGURATION = "matched+shrink"
+#: The library's default configuration: the best QiRL configuration on the standard tasks and the
+#: chain family (docs/results-standard-tasks.md, docs/results-robustness.md); "matched+shrink"
+#: until issue 12 (it never amplifies when every reward is negative).
+DEFAULT_CONFIGURATION = "judged-action"
 
 
 def make_qirl(name: str = DEFAULT_CONFIGURATION, dtype: torch.dtype = torch.complex64) -> QiRL:

@@ -10,7 +10,7 @@ from conftest import small_chain
 from qirl_envs import deterministic_successors, greedy_policy, load_markov58, shortest_path_lengths, value_iteration
 from qirl_torch import Hyperparameters, TabularLearner, probabilities
 from qirl_torch.configs import CONFIGURATIONS, MatchedQiRL, config_hyperparameters, make_qirl
-from qirl_torch.evaluation import SettleTracker, greedy_path_lengths, iqm, iqm_ci, proportion_ci
+from qirl_torch.evaluation import SettleTracker, greedy_path_lengths, iqm, iqm_ci, mean_ci, proportion_ci
 from qirl_torch.phase_matching import amplify_to
 from qirl_torch.study import run_study
 
@@ -98,6 +98,19 @@ def test_iqm_and_cis():
     assert p2 == pytest.approx(point) and lo2 < p2 < hi2
     p, lo, hi = proportion_ci(30, 100)
     assert p == 0.3 and lo < 0.3 < hi and 0.2 < lo and hi < 0.41
+
+
+def test_mean_ci_against_a_plain_bootstrap_loop():
+    """The percentile bootstrap of the mean matches a plain resampling loop to Monte-Carlo error."""
+    x = np.random.default_rng(0).exponential(size=200)
+    point, lo, hi = mean_ci(x, seed=3)
+    assert point == pytest.approx(x.mean())
+    rng = np.random.default_rng(7)
+    means = [rng.choice(x, size=x.size).mean() for _ in range(4000)]
+    ref_lo, ref_hi = np.percentile(means, [2.5, 97.5])
+    se = x.std(ddof=1) / np.sqrt(x.size)
+    assert abs(lo - ref_lo) < 0.15 * se * 4 and abs(hi - ref_hi) < 0.15 * se * 4
+    assert mean_ci([2.0, 2.0, 2.0]) == (2.0, 2.0, 2.0)  # no spread: the point, not an error
 
 
 def test_td_study_learns_the_shortest_paths_on_the_chain():

@@ -222,7 +222,8 @@ def test_backend_choice_and_errors():
 
     expected = "native" if native.available() else "fused"  # auto: the C kernel wherever it applies
     assert TabularLearner(mdp, QiRL(), hp, 5).backend == expected
-    assert TabularLearner(mdp, make_qirl(), hp, 5).backend == expected  # the default configuration
+    # the default configuration (judged-action): the kernel, or the readable path, which the fused step is not
+    assert TabularLearner(mdp, make_qirl(), hp, 5).backend == ("native" if native.available() else "readable")
 
 
 class _FakeLearner:

@@ -145,7 +145,7 @@ def test_replaced_tables_are_checked_at_every_run(backend):
 
 
 def _checkpoint(tmp_path, backend="readable"):
-    lr = learner(random_mdp(seed=2), make_qirl(), backend=backend, B=8, E=4)
+    lr = learner(random_mdp(seed=2), make_qirl("matched+shrink"), backend=backend, B=8, E=4)
     lr.run(max_steps=7)
     path = str(tmp_path / "ckpt.pt")
     lr.save_checkpoint(path)
@@ -172,7 +172,7 @@ def test_crafted_checkpoint_values_are_refused_before_anything_changes(tmp_path,
     else:
         t.view(-1)[0] = value
     torch.save(sd, path)
-    other = learner(random_mdp(seed=2), make_qirl(), backend=backend, B=8, E=4)
+    other = learner(random_mdp(seed=2), make_qirl("matched+shrink"), backend=backend, B=8, E=4)
     before = {g: {k: v.clone() for k, v in getattr(other, g).items()} for g in ("tables", "state")}
     with pytest.raises(ValueError, match=message):
         other.load_checkpoint(path)
