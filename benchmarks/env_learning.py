@@ -134,6 +134,14 @@ if args.update_frames:
         rows.append({"case": "TabularUpdate shared table", "backend": backend, "frames": N * T, "threads": args.threads,
                      "frames_per_s": fps})
         print(f"TabularUpdate, shared table, matched+shrink, {N}x{T} frames, {backend:8s}: {fps:9.3g} frames/s", flush=True)
+    # the fast path at the same frames: NavRunner, one table fed by N robots (grid wander), T steps
+    one = NavRunner(GridNavEnv(N, task="wander", seed=0), make_qirl("matched+shrink"),
+                    Hyperparameters.create(1, eta=0.1, gamma=0.99, epsilon=0.1), 10 * N * T, DISC["wander"],
+                    robots_per_learner=N)
+    fps = nav_rate(one, N, T)
+    rows.append({"case": "NavRunner one table", "robots": N, "frames": N * T, "threads": args.threads, "frames_per_s": fps})
+    print(f"NavRunner, one table, {N} robots (grid wander, env steps included), {N}x{T} frames: {fps:9.3g} frames/s",
+          flush=True)
 if args.json:
     with open(args.json, "w") as fh:
         json.dump({"nproc": os.cpu_count(), "torch": torch.__version__, "machine": platform.processor() or platform.machine(),
