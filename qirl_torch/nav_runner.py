@@ -165,8 +165,8 @@ class NavRunner:
                                  f"writes cos b, sin b to columns {cols}")
 
     def _build_kernel(self) -> None:
-        core, d, hp, B, L, R, S, A = self.core, self.discretizer, self.hp, self.batch_size, self.num_learners, \
-            self.robots_per_learner, self.num_states, self.num_actions
+        core, d, hp, B, R = self.core, self.discretizer, self.hp, self.batch_size, self.robots_per_learner
+        S, A = self.num_states, self.num_actions
         f32, f64, i64, u8 = torch.float32, torch.float64, torch.int64, torch.uint8
         c = lambda t, dtype: t.detach().cpu().to(dtype).contiguous()  # noqa: E731
         p = core.params
@@ -253,15 +253,16 @@ class NavRunner:
         for name, t in self.env_state.items():
             t.copy_(getattr(state, name))
         self.state["state"].copy_(self.discretizer(obs))
-        if self.grid:
+        if self.grid:  # what the kernel indexes with: map ids and cells (the env's own checks, once more)
             M, W, H = self.core.num_maps, self.core.width, self.core.height
-            for name, hi in (("map_id", M), ("xy", None), ("goal", None)):
-                t = self.env_state[name]
-                if name != "map_id" and (bool((t[:, 0] < 0).any() | (t[:, 0] >= W).any() | (t[:, 1] < 0).any()
-                                              | (t[:, 1] >= H).any())):
-                    raise ValueError(f"the env's {name} cells leave the {W} x {H} map")
-                if hi is not None and bool(((t < 0) | (t >= hi)).any()):
-                    raise ValueError(f"the env's map_id values must lie in [0, {M}), got {t.tolist()}")
+            m = self.env_state["map_id"]
+            if bool(((m < 0) | (m >= M)).any()):
+                raise ValueError(f"the env's map_id values must lie in [0, {M}), got {m.tolist()}")
+            for name in ("xy", "goal"):
+                xy = self.env_state[name]
+                out = (xy[:, 0] < 0) | (xy[:, 0] >= W) | (xy[:, 1] < 0) | (xy[:, 1] >= H)
+                if bool(out.any()):
+                    raise ValueError(f"the env's {name} {xy[out][0].tolist()} is outside the {W} x {H} map")
         self._started = True
 
     def _step(self, keep: dict | None = None) -> None:
