@@ -81,6 +81,12 @@ class NavRunner:
             env's range columns; with ``bearing_sectors`` > 0, the goal bearing columns).
         robots_per_learner: R >= 1, dividing B.
         action_mask: bool ``[S, A]``; default every action everywhere.
+
+    Attributes: ``tables`` (the algorithm's, ``[L, S, A]`` / ``[L, S]``, written in place by the
+    kernel), ``state`` (per robot ``[B]``: ``state``, ``next_state``, ``action``, ``reward``,
+    ``terminated``, ``truncated``, ``episode_steps``, ``episode_return``; per learner ``[L]``:
+    ``episode``, ``finished``; records ``[L, E]``), ``env_state`` (the robots' poses, ``[B, ...]``),
+    ``counter`` (lockstep steps run).
     """
 
     def __init__(self, env, algorithm, hparams: Hyperparameters, num_episodes: int,
@@ -117,9 +123,10 @@ class NavRunner:
         self.action_mask = action_mask.cpu()
         if isinstance(algorithm, (QLearning, JudgedQiRL)) and algorithm.action_mask is not None:
             am = algorithm.action_mask
-            if tuple(am.shape) != (S, A) or not bool(am.cpu().any(1).all()):
+            if (not isinstance(am, torch.Tensor) or am.dtype != torch.bool or tuple(am.shape) != (S, A)
+                    or not bool(am.cpu().any(1).all())):
                 raise ValueError(f"the algorithm's action_mask must be bool [{S}, {A}] with an action in every state, "
-                                 f"got {tuple(am.shape)}")
+                                 f"got {getattr(am, 'dtype', type(am).__name__)} {tuple(getattr(am, 'shape', ()))}")
         self.hp = hparams.to("cpu")
         self.batch_size, self.num_learners, self.robots_per_learner = B, L, R
         self.num_states, self.num_actions, self.num_episodes = S, A, num_episodes
