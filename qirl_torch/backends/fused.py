@@ -21,7 +21,7 @@ module does the same arithmetic with fewer, larger operations so that it can be 
 TD(0) control and Q-learning are real-valued already: their ``act`` and ``update`` are called as
 they are, inside the fused step.
 
-``configs.MatchedQiRL`` (the library's default configuration) is supported explicitly: exactly that
+``configs.MatchedQiRL`` (the "matched" configurations) is supported explicitly: exactly that
 class (not a subclass) with a :data:`MATCHED_SCHEDULES` target schedule, shrink on or off
 (:func:`is_matched`). Any other QiRL subclass that overrides ``act``, ``update`` or ``reinforce``
 runs on the readable path, so the fused step never runs another rule silently.
