@@ -1,136 +1,488 @@
 """Tabular QiRL on the 600 x 400 range-sensor grid world (Dong et al. 2012, Sec. V-A, Figs. 6 and 7).
 
-1. Obstacle avoidance (Fig. 6): B learners per algorithm wander on the sparse map (reward +1 per
-   step survived, -100 on collision); the 16 ranges become one of 2^8 = 256 states (8 sectors,
-   "blocked" below 10 cells). Algorithms: QiRL "paper", "matched", "matched+shrink"
-   (qirl_torch.configs) and the TD baseline, Q-learning with epsilon-greedy selection (TDControl
-   needs an MDP model, which a robot in an unknown map has not). Saves docs/img/nav_fig6_*.png:
-   10000/steps and steps per episode, mean over learners.
-2. Navigation (Fig. 7): QiRL "matched" and Q-learning learn start -> goal on the sparse and the
-   clustered map (random starts and goals, time limit 300, reward -1 per step, +100 at the goal, -100 on
-   collision; state = 256 range states x 8 goal-bearing sectors = 2048). The most probable action of
-   the trained QiRL table then drives robots from new starts to new goals: docs/img/nav_fig7_*.png.
+Every run uses the fast env-learning path (:class:`qirl_torch.nav_runner.NavRunner`, one C call per
+lockstep step), ``--seeds`` learners per method (seed = learner index), one robot per learner (the
+paper's single robot), all methods at the same frames (env steps per learner). Methods: the
+library's default QiRL ``make_qirl()`` = "judged-action", the paper's rule ``make_qirl("paper")``,
+and the paper's "TD algorithm" as Q-learning with epsilon-greedy and with Boltzmann selection.
 
-Run from the repository root: ``python examples/grid_navigation.py [--quick] [--out docs/img]``.
+Parts (``--parts``):
+
+* ``fig6``, obstacle avoidance on both maps (task "wander": +1 per step survived, -100 on a
+  collision, which ends the episode; time limit ``--wander-limit``). State: 8 sectors x
+  blocked/free = 256 states. Learning curves (steps per episode; the paper's 10000/steps) and the
+  greedy policy's survival from 100 random starts.
+* ``fig7``, goal navigation with a fixed start and goal per map (:data:`PAIRS`), reward -1 per step,
+  +100 at the goal, -100 on a collision, state 256 range states x 8 goal-bearing sectors = 2048.
+  Greedy success from the fixed start, measured along training; greedy trajectories drawn.
+* ``random``, beyond the paper: random starts and goals (the goal bearing in the state) in training;
+  greedy success on held-out start-goal pairs (drawn from another generator).
+
+Pictures and ``grid_navigation_<parts>.json`` go to ``--out`` (default ``outputs/grid_navigation``);
+``--out docs/img`` regenerates the documentation's figures. Results: docs/results-navigation.md.
+
+Run from the repository root: ``OMP_NUM_THREADS=1 python examples/grid_navigation.py [--quick]``.
 """
 
+from __future__ import annotations
+
 import argparse
+import json
 import math
 import os
+import platform
 import time
 
 import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-from qirl_envs import GridNavEnv, GridParams, GridWorld, RangeDiscretizer, save_trajectories_png  # noqa: E402
+from qirl_envs import GridNavEnv, GridParams, GridWorld, RangeDiscretizer  # noqa: E402
+from qirl_envs.render import render_grid  # noqa: E402
 from qirl_torch import Hyperparameters, QLearning  # noqa: E402
-from qirl_torch.configs import make_qirl  # noqa: E402
-from qirl_torch.env_runner import EnvRunner  # noqa: E402
+from qirl_torch.configs import config_hyperparameters, make_qirl  # noqa: E402
+from qirl_torch.evaluation import mean_ci, proportion_ci  # noqa: E402
+from qirl_torch.nav_runner import NavRunner  # noqa: E402
 
-parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-parser.add_argument("--quick", action="store_true", help="small run (about a minute)")
-parser.add_argument("--out", default="docs/img", help="folder for the PNGs")
-parser.add_argument("--learners", type=int, default=None, help="learners per algorithm (default 32, quick 16)")
-parser.add_argument("--steps", type=int, default=None, help="lockstep env steps per run (default 3000, quick 800)")
-args = parser.parse_args()
-torch.set_num_threads(1)
-os.makedirs(args.out, exist_ok=True)
-B = args.learners or (16 if args.quick else 32)
-T = args.steps or (800 if args.quick else 3000)
-ETA, GAMMA, EPSILON = 0.1, 0.99, 0.1  # the paper's gamma; eta 0.1 (the paper's 0.01 learns 10x slower here)
+METHODS = ("judged-action", "paper", "q-epsilon-greedy", "q-boltzmann")
+LABELS = {"judged-action": "QiRL default (judged-action)", "paper": "QiRL paper rule",
+          "q-epsilon-greedy": "Q-learning, epsilon-greedy", "q-boltzmann": "Q-learning, Boltzmann"}
+COLORS = {"judged-action": "tab:blue", "paper": "tab:orange", "q-epsilon-greedy": "tab:green", "q-boltzmann": "tab:red"}
+MAPS = ("sparse", "clustered")
+# Fixed start and goal per map (cells x, y; row 0 at the bottom): 540 and 480 cells apart, the
+# straight line between them crosses obstacles (48 obstacle cells on the sparse map, 198 -- three
+# clusters -- on the clustered map).
+PAIRS = {"sparse": ((30, 200), (570, 200)), "clustered": ((100, 190), (580, 190))}
 
 
-def algorithm(name, num_states):
-    if name == "q-learning":
-        return QLearning(torch.ones(num_states, 8, dtype=torch.bool))
+# ------------------------------------------------------------------ learners
+def algorithm(name: str, num_states: int):
+    """The algorithm object of a method name (see :data:`METHODS`)."""
+    if name.startswith("q-"):
+        return QLearning(torch.ones(num_states, 8, dtype=torch.bool), name[2:].replace("-", "_"))
     return make_qirl(name)
 
 
-def train(env, name, disc):
-    hp = Hyperparameters.create(B, eta=ETA, gamma=GAMMA, epsilon=EPSILON, seed=list(range(B)))
-    runner = EnvRunner(env, algorithm(name, disc.num_states), hp, num_episodes=10_000, discretizer=disc)
-    t0 = time.perf_counter()
-    res = runner.run(max_steps=T)
-    return runner, res, time.perf_counter() - t0
+def hyperparameters(name: str, L: int, args) -> Hyperparameters:
+    """``L`` learners, seeds ``0..L-1``; gamma 0.99 (paper), eta ``--eta``, epsilon ``--epsilon``, tau ``--tau``."""
+    extra = {} if name.startswith("q-") else config_hyperparameters(name)
+    return Hyperparameters.create(L, eta=args.eta, gamma=0.99, epsilon=args.epsilon, temperature=args.tau,
+                                  seed=list(range(L)), **extra)
 
 
-def curve(res):
-    """Mean steps per episode over learners, for the episodes every learner completed: [E_min]."""
-    e = int(res.episodes_done.min())
-    return res.steps[:, :e].to(torch.float64).mean(0)
+class _FixedReset:
+    """Wraps a NavRunner's kernel so that every reset puts the robot at one start cell with one
+    goal: it overwrites the reset uniforms (drawn by the runner from the env's generator, which
+    therefore advances as usual) with values that pick those cells from the map's free-cell list."""
+
+    def __init__(self, kernel, reset_u: torch.Tensor, fixed_u: torch.Tensor):
+        self.kernel, self.reset_u, self.fixed_u = kernel, reset_u, fixed_u
+
+    def reset(self):
+        self.reset_u.copy_(self.fixed_u)
+        return self.kernel.reset()
+
+    def __getattr__(self, name):
+        return getattr(self.kernel, name)
 
 
-def first_last(res, k=5):
-    """Per-learner mean steps of the first and of the last k completed episodes (means over learners)."""
-    done, steps = res.episodes_done, res.steps.to(torch.float64)
-    idx = (done[:, None] - k + torch.arange(k)[None, :]).clamp_min(0)
-    return float(steps[:, :k].mean()), float(steps.gather(1, idx).mean())
+class FixedPairWorld(GridWorld):
+    """A ``GridWorld`` whose resets default to one start and goal (int64 ``[2]`` cells each)."""
+
+    def __init__(self, maps, params, start, goal):
+        super().__init__(maps, params)
+        self.start, self.goal = torch.tensor(start), torch.tensor(goal)
+        self._check_cells(self.start[None], "start", 1, torch.zeros(1, dtype=torch.int64))
+
+    def reset(self, batch_size, generator=None, state=None, mask=None, start=None, goal=None, map_id=None,
+              prev_obs=None):
+        B = int(batch_size)
+        start = self.start.expand(B, 2).clone() if start is None else start
+        goal = self.goal.expand(B, 2).clone() if goal is None else goal
+        return super().reset(B, generator, state, mask, start, goal, map_id, prev_obs)
+
+    def reset_uniforms(self, B: int) -> torch.Tensor:
+        """float64 ``[B, 17]`` that make the kernel's reset pick ``start`` (u[0]) and ``goal``
+        (u[1:]) from the free-cell list of map 0 (the goal must be a free cell)."""
+        count = int(self.free_counts[0])
+        cells = self.free_cells[0, :count]
+        u = torch.empty(B, 17, dtype=torch.float64)
+        for cols, xy in ((slice(0, 1), self.start), (slice(1, 17), self.goal)):
+            k = (cells == xy[1] * self.width + xy[0]).nonzero()
+            if k.numel() != 1:
+                raise ValueError(f"cell {xy.tolist()} is not a free cell of the map")
+            u[:, cols] = (int(k) + 0.5) / count
+        return u
 
 
-# ------------------------------------------------------------------ 1. obstacle avoidance (Fig. 6)
-wander = RangeDiscretizer(16, edges=(10.0,))
-print(f"Obstacle avoidance, sparse map: {B} learners x {T} steps per algorithm, {wander.num_states} states")
-curves = {}
-for name in ("paper", "matched", "matched+shrink", "q-learning"):
-    _, res, dt = train(GridNavEnv(B, "sparse", task="wander", max_steps=1000, seed=0), name, wander)
-    curves[name] = curve(res)
-    f, last = first_last(res)
-    print(f"  {name:15s} episodes/learner {int(res.episodes_done.float().mean()):4d}  steps/episode: first 5 {f:6.1f}"
-          f" -> last 5 {last:6.1f}  collisions {res.terminated.sum().item()}  ({dt:.0f} s)")
-for metric, fname in (("10000/steps", "nav_fig6_inv_steps.png"), ("steps", "nav_fig6_steps.png")):
-    fig, ax = plt.subplots(figsize=(6, 3.5))
-    for name, c in curves.items():
-        y = 10000 / c if metric == "10000/steps" else c
-        w = max(1, len(y) // 20)  # moving average over ~5 % of the episodes
-        y = torch.nn.functional.avg_pool1d(y[None, None].float(), w, 1).flatten() if len(y) >= w else y
-        ax.plot(range(1, len(y) + 1), y, label=name)
-    ax.set_xlabel("episode")
-    ax.set_ylabel(metric + " (mean over learners)")
-    ax.set_title(f"Obstacle avoidance, sparse map ({B} learners each)", fontsize=9)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(os.path.join(args.out, fname))
-    plt.close(fig)
+def make_runner(name, map_name, task, L, steps, args, disc, pair=None, env_seed=0):
+    """A NavRunner of ``L`` one-robot learners; ``pair`` = (start, goal) fixes every episode's cells."""
+    params = GridParams(task=task, max_steps=args.wander_limit if task == "wander" else args.nav_limit)
+    env = GridNavEnv(L, map_name, params=params, seed=env_seed)
+    if pair is not None:
+        env.core = FixedPairWorld(map_name, params, *pair)
+    episodes = steps // 2 + 100 if task == "wander" else steps // 20 + 100
+    runner = NavRunner(env, algorithm(name, disc.num_states), hyperparameters(name, L, args), episodes, disc)
+    if pair is not None:
+        runner._kernel = _FixedReset(runner._kernel, runner._reset_u, env.core.reset_uniforms(L))
+    return runner
 
-# ------------------------------------------------------------------ 2. navigation (Fig. 7)
-nav = RangeDiscretizer(16, edges=(10.0,), bearing_sectors=8)
-print(f"Navigation: {B} learners x {T} steps per algorithm and map, {nav.num_states} states")
-for map_name in ("sparse", "clustered"):
-    for name in ("matched", "q-learning"):
-        runner, res, dt = train(GridNavEnv(B, map_name, task="navigation", max_steps=300, seed=0), name, nav)
-        e = res.episodes_done
-        rate = lambda sl: float(res.success.to(torch.float64)[:, sl].mean())  # noqa: E731
-        last = torch.stack([res.success[b, max(0, int(e[b]) - 10):int(e[b])].to(torch.float64).mean() for b in range(B)])
-        last = last.nan_to_num(0.0)  # learners without a finished episode count as 0
-        print(f"  {map_name:9s} {name:10s} episodes/learner {int(e.float().mean()):4d}  success first 10 "
-              f"{rate(slice(0, 10)):.2f} -> last 10 {float(last.mean()):.2f}  ({dt:.0f} s)")
-        if name != "matched":
-            continue
-        # Greedy (most probable action) trajectories of the learner with the best last-10 success rate.
-        best = int(last.argmax())
-        greedy = runner.greedy_actions()[best]  # [S]
-        world = GridWorld(map_name, GridParams(task="navigation", max_steps=1000))
-        gen = torch.Generator().manual_seed(123)
-        state, obs = world.reset(6, gen)
-        paths, alive, reached = [state.xy.clone()], torch.ones(6, dtype=torch.bool), torch.zeros(6, dtype=torch.bool)
-        ends = torch.full((6,), 400)
-        for t in range(400):
-            state, obs2, reward, term, trunc = world.step(state, greedy[nav(obs)])
-            state.xy = torch.where(alive[:, None], state.xy, paths[-1])  # freeze robots that are done
-            obs = torch.where(alive[:, None], obs2, obs)
-            reached |= alive & term & (reward > 0)
-            ends = torch.where(alive & (term | trunc), t + 1, ends)
-            alive &= ~(term | trunc)
+
+# ------------------------------------------------------------------ greedy rollouts (torch env core)
+def greedy_rollout(world: GridWorld, greedy: torch.Tensor, disc: RangeDiscretizer, learner: torch.Tensor,
+                   gen: torch.Generator, max_steps: int, start=None, goal=None, keep_paths=False) -> dict:
+    """Robots ``n`` follow the greedy table ``greedy[learner[n]]`` (int64 ``[L, S]``) from a reset
+    (random, or ``start``/``goal`` int64 ``[N, 2]``) for at most ``max_steps`` steps.
+
+    Returns ``success``, ``collided`` bool ``[N]``, ``steps`` int64 ``[N]`` (steps until the episode
+    ended, ``max_steps`` if it did not), ``open_fraction`` (the share of the robots' steps spent in
+    a state whose sectors all read the top range bin: the aliased "open field", one state per
+    bearing sector) and, with ``keep_paths``, ``paths`` (list of ``[T_n, 2]``).
+    """
+    N = learner.shape[0]
+    state, obs = world.reset(N, gen, start=start, goal=goal)
+    alive = torch.ones(N, dtype=torch.bool)
+    success, collided = torch.zeros(N, dtype=torch.bool), torch.zeros(N, dtype=torch.bool)
+    steps = torch.full((N,), max_steps, dtype=torch.int64)
+    paths = [state.xy.clone()]
+    open_steps, all_steps = 0, 0
+    for t in range(max_steps):
+        s = disc(obs)
+        open_steps += int((alive & (s % disc.range_states == disc.range_states - 1)).sum())
+        all_steps += int(alive.sum())
+        state2, obs2, reward, term, _ = world.step(state, greedy[learner, s])
+        state.xy = torch.where(alive[:, None], state2.xy, state.xy)  # robots that are done stay put
+        obs = torch.where(alive[:, None], obs2, obs)
+        success |= alive & term & (reward > 0)
+        collided |= alive & term & (reward <= 0)
+        steps = torch.where(alive & term, t + 1, steps)
+        alive &= ~term
+        if keep_paths:
             paths.append(state.xy.clone())
-            if not bool(alive.any()):
-                break
-        traj = torch.stack(paths, 1)  # [6, T, 2]
-        trajs = [traj[i, : int(ends[i]) + 1] for i in range(6)]
-        path = os.path.join(args.out, f"nav_fig7_{map_name}.png")
-        save_trajectories_png(path, world, trajs, goals=state.goal,
-                              title=f"QiRL (matched), {map_name} map: greedy policy of learner {best}, "
-                                    f"{int(reached.sum())}/6 goals reached")
-        print(f"    greedy QiRL trajectories: {int(reached.sum())}/6 goals reached -> {path}")
+        if not bool(alive.any()):
+            break
+    out = {"success": success, "collided": collided, "steps": steps, "open_fraction": open_steps / max(all_steps, 1)}
+    if keep_paths:
+        p = torch.stack(paths, 1)  # [N, T, 2]
+        out["paths"] = [p[n, : min(int(steps[n]), p.shape[1] - 1) + 1] for n in range(N)]
+    return out
+
+
+# ------------------------------------------------------------------ curves
+def frame_edges(frames: int, bins: int) -> np.ndarray:
+    """``bins + 1`` log-spaced bin edges from 0 (first edge) over 100 .. ``frames`` frames."""
+    return np.concatenate([[0.0], np.geomspace(100, frames, bins)])
+
+
+def binned(res, l: int, frames: int, bins: int, value: str = "steps") -> np.ndarray:
+    """Learner ``l``'s mean ``value`` ("steps" or "success") of the episodes that end in each frame
+    bin (:func:`frame_edges`), float64 ``[bins]``; a bin where no episode ends repeats the previous
+    bin's value (for steps: the episode still running is longer than the bin). One robot per learner,
+    so the episodes' end frames are the cumulative sums of their lengths."""
+    e = int(res.episodes_done[l])
+    s = res.steps[l, :e].double().numpy()
+    v = s if value == "steps" else res.success[l, :e].double().numpy()
+    b = np.clip(np.searchsorted(frame_edges(frames, bins), np.cumsum(s), side="left") - 1, 0, bins - 1)
+    sums, counts = np.bincount(b, v, bins), np.bincount(b, None, bins)
+    out, last = np.zeros(bins), np.nan if value == "steps" else 0.0
+    for i in range(bins):
+        last = sums[i] / counts[i] if counts[i] else last
+        out[i] = last
+    return out
+
+
+def band(y: np.ndarray):
+    """Mean over learners and the 95 % bootstrap CI per column: three ``[T]`` arrays (NaN-free columns)."""
+    cols = [mean_ci(y[:, i][~np.isnan(y[:, i])]) if np.any(~np.isnan(y[:, i])) else (np.nan,) * 3
+            for i in range(y.shape[1])]
+    return tuple(np.array(c) for c in zip(*cols))
+
+
+def fmt_ci(c, digits=1):
+    return f"{c[0]:.{digits}f} [{c[1]:.{digits}f}, {c[2]:.{digits}f}]"
+
+
+def save(fig, path, written):
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    written.append(path)
+
+
+# ------------------------------------------------------------------ Fig. 6
+def fig6(args, written) -> dict:
+    disc = RangeDiscretizer(16, edges=(10.0,))
+    L, T, bins = args.seeds, args.wander_steps, 40
+    print(f"Fig. 6, obstacle avoidance: {L} seeds x {T:.0e} steps per method and map, {disc.num_states} states, "
+          f"time limit {args.wander_limit}")
+    out = {}
+    for map_name in MAPS:
+        fig, axes = plt.subplots(1, 2, figsize=(11, 3.8))
+        for name in METHODS:
+            t0 = time.perf_counter()
+            runner = make_runner(name, map_name, "wander", L, T, args, disc)
+            res = runner.run(max_steps=T)
+            wall = time.perf_counter() - t0
+            if bool((res.episodes_done >= runner.num_episodes).any()):
+                raise RuntimeError("a learner ran out of recorded episodes; raise num_episodes")
+            curve = np.stack([binned(res, l, T, bins) for l in range(L)])  # [L, bins]
+            # greedy survival: 100 random starts per learner, up to wander_limit steps
+            world = GridWorld(map_name, GridParams(task="wander", max_steps=args.wander_limit))
+            learner = torch.arange(L).repeat_interleave(100)
+            g = greedy_rollout(world, runner.greedy_actions(), disc, learner, torch.Generator().manual_seed(1000),
+                               args.wander_limit)
+            surv = (~g["collided"]).reshape(L, 100).double().mean(1).numpy()
+            edges = frame_edges(T, bins)
+            at = {f: mean_ci(curve[:, min(int(np.searchsorted(edges, f)) - 1, bins - 1)])
+                  for f in (1000, 10_000, 100_000, T) if f <= T}
+            r = {"wall_s": wall, "episodes": res.episodes_done.tolist(), "curve": curve.tolist(), "frame_edges": edges.tolist(),
+                 "steps_at_frames": {str(f): c for f, c in at.items()}, "greedy_survival": mean_ci(surv),
+                 "greedy_steps": mean_ci(g["steps"].reshape(L, 100).double().mean(1).numpy()),
+                 "collisions": int(res.terminated.sum())}
+            out.setdefault(map_name, {})[name] = r
+            print(f"  {map_name:9s} {name:17s} episodes/learner {np.mean(r['episodes']):8.0f}  steps/episode at frames "
+                  + " -> ".join(f"{f:.0e}: {fmt_ci(c)}" for f, c in at.items()) + "; greedy survival of "
+                  f"{args.wander_limit} steps {fmt_ci(r['greedy_survival'], 2)}  ({wall:.0f} s)", flush=True)
+            x = frame_edges(T, bins)[1:]
+            m, lo, hi = band(curve)
+            axes[0].plot(x, m, color=COLORS[name], label=LABELS[name])
+            axes[0].fill_between(x, lo, hi, color=COLORS[name], alpha=0.2)
+            # the paper's axis: 10000/steps against the episode number, the first episodes every learner ran
+            e = int(res.episodes_done.min())
+            e = min(e, 2000)
+            inv = 10000.0 / res.steps[:, :e].double().numpy()
+            m, lo, hi = band(inv)
+            axes[1].plot(np.arange(1, e + 1), m, color=COLORS[name], label=LABELS[name], lw=0.8)
+            axes[1].fill_between(np.arange(1, e + 1), lo, hi, color=COLORS[name], alpha=0.15)
+        axes[0].set_xlabel("training frames (env steps per learner)")
+        axes[0].set_ylabel("steps per episode (episodes ending in the bin)")
+        axes[0].set_yscale("log")
+        axes[0].set_xscale("log")
+        axes[1].set_xlabel("episode")
+        axes[1].set_ylabel("10000 / steps")
+        axes[1].set_xscale("log")
+        axes[1].set_yscale("log")
+        axes[0].legend(fontsize=8)
+        fig.suptitle(f"Fig. 6 analogue, obstacle avoidance, {map_name} map: mean of {L} seeds, 95 % bootstrap bands",
+                     fontsize=10)
+        fig.tight_layout()
+        save(fig, os.path.join(args.out, f"nav_fig6_{map_name}.png"), written)
+    return out
+
+
+# ------------------------------------------------------------------ Fig. 7
+def draw_paths(ax, world, paths, ends, start, goals, title):
+    """Map, greedy paths, start (green circle), goal (red star), collisions (black x)."""
+    ax.imshow(render_grid(world, None), extent=(0, world.width, 0, world.height), origin="upper",
+              interpolation="nearest")
+    for i, p in enumerate(paths):
+        p = p.numpy() + 0.5
+        ax.plot(p[:, 0], p[:, 1], "-", color="tab:blue", lw=1.0, alpha=0.7, label="greedy path" if i == 0 else None)
+    crash = [p[-1].numpy() + 0.5 for p, e in zip(paths, ends) if e == "collision"]
+    if crash:
+        c = np.stack(crash)
+        ax.plot(c[:, 0], c[:, 1], "x", color="black", ms=8, mew=2, label="collision")
+    s = np.asarray(start, dtype=np.float64).reshape(-1, 2) + 0.5
+    g = np.asarray(goals, dtype=np.float64).reshape(-1, 2) + 0.5
+    ax.plot(s[:, 0], s[:, 1], "o", color="tab:green", ms=7, label="start")
+    ax.plot(g[:, 0], g[:, 1], "*", color="tab:red", ms=12, label="goal")
+    ax.set_xlim(0, world.width)
+    ax.set_ylim(0, world.height)
+    ax.set_xticks([])
+    ax.set_yticks([])
+    ax.set_title(title, fontsize=9)
+
+
+def fig7(args, written) -> dict:
+    disc = RangeDiscretizer(16, edges=(10.0,), bearing_sectors=8)
+    L, T, checks = args.seeds, args.nav_steps, args.checkpoints
+    print(f"Fig. 7, navigation with a fixed start and goal: {L} seeds x {T:.0e} steps per method and map, "
+          f"{disc.num_states} states, time limit {args.nav_limit}, eta {args.eta}")
+    out = {}
+    for map_name in MAPS:
+        start, goal = PAIRS[map_name]
+        params = GridParams(task="navigation", max_steps=args.nav_limit)
+        world = FixedPairWorld(map_name, params, start, goal)
+        fig_c, ax_c = plt.subplots(1, 2, figsize=(11, 3.8))
+        fig_t, ax_t = plt.subplots(2, 2, figsize=(12, 8.6))
+        for mi, name in enumerate(METHODS):
+            t0 = time.perf_counter()
+            runner = make_runner(name, map_name, "navigation", L, T, args, disc, pair=(start, goal))
+            x, greedy_curve = [], []
+            for c in range(checks):
+                runner.run(max_steps=T // checks)
+                g = greedy_rollout(world, runner.greedy_actions(), disc, torch.arange(L), torch.Generator().manual_seed(0),
+                                   args.nav_limit)
+                x.append(runner.counter)
+                greedy_curve.append(g["success"].double().numpy())
+            wall = time.perf_counter() - t0
+            res = runner.result()
+            if bool((res.episodes_done >= runner.num_episodes).any()):
+                raise RuntimeError("a learner ran out of recorded episodes; raise num_episodes")
+            greedy_curve = np.stack(greedy_curve, 1)  # [L, checks]
+            # final greedy policy: from the start exactly, and from 20 starts jittered by up to 20 cells
+            learner = torch.arange(L)
+            g = greedy_rollout(world, runner.greedy_actions(), disc, learner, torch.Generator().manual_seed(0),
+                               args.nav_limit, keep_paths=True)
+            jit = jittered_starts(world, L * 20, 20, torch.Generator().manual_seed(7))
+            gj = greedy_rollout(world, runner.greedy_actions(), disc, learner.repeat_interleave(20),
+                                torch.Generator().manual_seed(0), args.nav_limit, start=jit)
+            n_ok = int(g["success"].sum())
+            ok_steps = g["steps"][g["success"]].double().numpy()
+            train_success = np.stack([binned(res, l, T, 20, "success") for l in range(L)])  # [L, 20]
+            r = {"wall_s": wall, "episodes": res.episodes_done.tolist(), "frames": x, "greedy_curve": greedy_curve.tolist(),
+                 "greedy_success": proportion_ci(n_ok, L), "greedy_collisions": int(g["collided"].sum()),
+                 "greedy_time_limit": int((~g["success"] & ~g["collided"]).sum()), "open_fraction": g["open_fraction"],
+                 "greedy_steps_when_reached": mean_ci(ok_steps) if ok_steps.size else None,
+                 "jittered_success": proportion_ci(int(gj["success"].sum()), L * 20),
+                 "jittered_per_seed": mean_ci(gj["success"].reshape(L, 20).double().mean(1).numpy()),
+                 "train_success_last": mean_ci(train_success[:, -1]), "train_success": train_success.tolist(),
+                 "first_success_frame": first_success_frames(res)}
+            out.setdefault(map_name, {})[name] = r
+            print(f"  {map_name:9s} {name:17s} greedy success from the start {n_ok}/{L} {fmt_ci(r['greedy_success'], 2)}"
+                  f" (collisions {r['greedy_collisions']}, time limit {r['greedy_time_limit']}); first success in training: "
+                  f"{sum(f is not None for f in r['first_success_frame'])}/{L} seeds; from jittered starts {fmt_ci(r['jittered_success'], 2)}; "
+                  f"training-episode success, last 5 % of frames {fmt_ci(r['train_success_last'], 2)}  ({wall:.0f} s)",
+                  flush=True)
+            m, lo, hi = band(greedy_curve)
+            ax_c[0].plot(x, m, color=COLORS[name], label=LABELS[name])
+            ax_c[0].fill_between(x, lo, hi, color=COLORS[name], alpha=0.2)
+            xb = frame_edges(T, 20)[1:]
+            m, lo, hi = band(train_success)
+            ax_c[1].plot(xb, m, color=COLORS[name], label=LABELS[name])
+            ax_c[1].fill_between(xb, lo, hi, color=COLORS[name], alpha=0.2)
+            ends = ["goal" if s else ("collision" if c else "time limit") for s, c in zip(g["success"], g["collided"])]
+            draw_paths(ax_t.flat[mi], world, g["paths"], ends, start, goal,
+                       f"{LABELS[name]}: greedy paths of {L} seeds, {n_ok}/{L} reach the goal")
+        ax_c[0].set_ylabel("greedy success from the start")
+        ax_c[1].set_ylabel("success of training episodes")
+        for ax in ax_c:
+            ax.set_xlabel("training frames (env steps per learner)")
+            ax.set_ylim(-0.03, 1.03)
+        ax_c[0].legend(fontsize=8)
+        fig_c.suptitle(f"Fig. 7 setting, {map_name} map, start {start} -> goal {goal}: mean of {L} seeds, 95 % "
+                       "bootstrap bands", fontsize=10)
+        fig_c.tight_layout()
+        save(fig_c, os.path.join(args.out, f"nav_fig7_{map_name}_curves.png"), written)
+        handles, labels = ax_t.flat[0].get_legend_handles_labels()
+        for ax in ax_t.flat[1:]:
+            h, lab = ax.get_legend_handles_labels()
+            for hh, ll in zip(h, lab):
+                if ll not in labels:
+                    handles.append(hh)
+                    labels.append(ll)
+        fig_t.legend(handles, labels, loc="lower center", ncol=4, fontsize=9)
+        fig_t.suptitle(f"Fig. 7 analogue, {map_name} map, after {T:.0e} frames", fontsize=11)
+        fig_t.tight_layout(rect=(0, 0.04, 1, 0.97))
+        save(fig_t, os.path.join(args.out, f"nav_fig7_{map_name}.png"), written)
+    return out
+
+
+def jittered_starts(world: FixedPairWorld, n: int, radius: int, gen: torch.Generator) -> torch.Tensor:
+    """``n`` free cells within ``radius`` cells (square) of the world's start, int64 ``[n, 2]``."""
+    out = []
+    while len(out) < n:
+        xy = world.start + torch.randint(-radius, radius + 1, (2,), generator=gen)
+        if 0 <= xy[0] < world.width and 0 <= xy[1] < world.height and not bool(world.cspace[0, xy[1], xy[0]]):
+            out.append(xy)
+    return torch.stack(out)
+
+
+def first_success_frames(res) -> list:
+    """Per learner, the frame at which its first successful episode ended (None if none)."""
+    out = []
+    for l in range(res.steps.shape[0]):
+        e = int(res.episodes_done[l])
+        ok = res.success[l, :e].nonzero()
+        out.append(int(res.steps[l, : int(ok[0]) + 1].sum()) if ok.numel() else None)
+    return out
+
+
+# ------------------------------------------------------------------ random starts and goals
+def random_pairs(args, written) -> dict:
+    disc = RangeDiscretizer(16, edges=(10.0,), bearing_sectors=8)
+    L, T, checks, P = args.seeds, args.random_steps, args.checkpoints, 100
+    print(f"Random starts and goals: {L} seeds x {T:.0e} steps per method and map, {disc.num_states} states; greedy "
+          f"success on {P} held-out start-goal pairs per map")
+    out = {}
+    fig, axes = plt.subplots(1, 2, figsize=(11, 3.8))
+    for k, map_name in enumerate(MAPS):
+        params = GridParams(task="navigation", max_steps=args.nav_limit)
+        world = GridWorld(map_name, params)
+        # held-out pairs: another generator than the training env's (seed 0)
+        state, _ = world.reset(P, torch.Generator().manual_seed(12345))
+        starts, goals = state.xy.clone(), state.goal.clone()
+        for name in METHODS:
+            t0 = time.perf_counter()
+            runner = make_runner(name, map_name, "navigation", L, T, args, disc)
+            x, curve = [], []
+            for c in range(checks):
+                runner.run(max_steps=T // checks)
+                learner = torch.arange(L).repeat_interleave(P)
+                g = greedy_rollout(world, runner.greedy_actions(), disc, learner, torch.Generator().manual_seed(0),
+                                   args.nav_limit, start=starts.repeat(L, 1), goal=goals.repeat(L, 1))
+                x.append(runner.counter)
+                curve.append(g["success"].reshape(L, P).double().mean(1).numpy())
+            wall = time.perf_counter() - t0
+            curve = np.stack(curve, 1)  # [L, checks]
+            r = {"wall_s": wall, "frames": x, "curve": curve.tolist(), "held_out_success": mean_ci(curve[:, -1]),
+                 "held_out_collisions": float(g["collided"].double().mean()), "open_fraction": g["open_fraction"]}
+            out.setdefault(map_name, {})[name] = r
+            print(f"  {map_name:9s} {name:17s} greedy success on held-out pairs {fmt_ci(r['held_out_success'], 3)} "
+                  f"(collided {r['held_out_collisions']:.3f}; steps in the open-field state {r['open_fraction']:.2f})  ({wall:.0f} s)", flush=True)
+            m, lo, hi = band(curve)
+            axes[k].plot(x, m, color=COLORS[name], label=LABELS[name])
+            axes[k].fill_between(x, lo, hi, color=COLORS[name], alpha=0.2)
+        axes[k].set_title(f"{map_name} map", fontsize=9)
+        axes[k].set_xlabel("training frames (env steps per learner)")
+        axes[k].set_ylabel(f"greedy success, {P} held-out pairs")
+        axes[k].set_ylim(-0.03, 1.03)
+    axes[0].legend(fontsize=8)
+    fig.suptitle(f"Random starts and goals: mean of {L} seeds, 95 % bootstrap bands", fontsize=10)
+    fig.tight_layout()
+    save(fig, os.path.join(args.out, "nav_random_pairs.png"), written)
+    return out
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--parts", nargs="+", default=["fig6", "fig7", "random"], choices=["fig6", "fig7", "random"])
+    parser.add_argument("--out", default="outputs/grid_navigation", help="folder for the PNGs and the JSON")
+    parser.add_argument("--quick", action="store_true", help="small budgets (about a minute)")
+    parser.add_argument("--seeds", type=int, default=10, help="learners (seeds) per method")
+    parser.add_argument("--eta", type=float, default=0.1, help="learning rate (the paper: 0.01)")
+    parser.add_argument("--epsilon", type=float, default=0.1, help="epsilon (epsilon-greedy; judged-action's floor)")
+    parser.add_argument("--tau", type=float, default=1.0, help="Boltzmann temperature")
+    parser.add_argument("--wander-steps", type=float, default=1e6, help="frames per learner, Fig. 6")
+    parser.add_argument("--nav-steps", type=float, default=2e6, help="frames per learner, Fig. 7")
+    parser.add_argument("--random-steps", type=float, default=2e6, help="frames per learner, random pairs")
+    parser.add_argument("--wander-limit", type=int, default=10_000, help="time limit of a wander episode")
+    parser.add_argument("--nav-limit", type=int, default=1000, help="time limit of a navigation episode")
+    parser.add_argument("--checkpoints", type=int, default=20, help="greedy evaluations along training")
+    args = parser.parse_args()
+    if args.quick:
+        args.wander_steps, args.nav_steps, args.random_steps, args.checkpoints = 1e5, 1e5, 2e5, 5
+    args.wander_steps, args.nav_steps, args.random_steps = int(args.wander_steps), int(args.nav_steps), int(args.random_steps)
+    torch.set_num_threads(1)
+    os.makedirs(args.out, exist_ok=True)
+    written = []
+    t0 = time.perf_counter()
+    results = {"args": vars(args), "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
+                                              f"torch {torch.__version__}"}
+    parts = {"fig6": fig6, "fig7": fig7, "random": random_pairs}
+    for part in args.parts:
+        results[part] = parts[part](args, written)
+    results["wall_s"] = time.perf_counter() - t0
+    path = os.path.join(args.out, f"grid_navigation_{'_'.join(args.parts)}.json")
+    with open(path, "w") as f:
+        json.dump(results, f, indent=1)
+    written.append(path)
+    print(f"total wall time {results['wall_s']:.0f} s; wrote:")
+    for p in written:
+        print("  " + p)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,53 @@
+"""A short learning test: the default QiRL ("judged-action") learns obstacle avoidance on a small grid.
+
+8 learners x 20 000 frames on a 160 x 120 generated map (NavRunner, wander task: +1 per step
+survived, -100 on a collision), 256 range states. Measured when written: the greedy policy survives
+500 steps from 99 % of 160 random starts (the untrained table's greedy action, always "east",
+survives from none), and the mean episode length rises from 68 (first 10 episodes) to 110 (last 10).
+The thresholds below leave room for other seeds' luck, not for a learner that stopped learning.
+"""
+
+import torch
+
+from qirl_envs import GridNavEnv, GridParams, GridWorld, RangeDiscretizer
+from qirl_envs.maps import generate_map
+from qirl_torch import Hyperparameters
+from qirl_torch.configs import make_qirl
+from qirl_torch.nav_runner import NavRunner
+
+
+def greedy_survival(world: GridWorld, greedy: torch.Tensor, disc: RangeDiscretizer, starts_per_learner: int,
+                    max_steps: int, seed: int) -> float:
+    """Share of robots (``starts_per_learner`` random starts per learner of ``greedy`` int64
+    ``[L, S]``) that follow their learner's greedy action for ``max_steps`` steps without colliding."""
+    L = greedy.shape[0]
+    learner = torch.arange(L).repeat_interleave(starts_per_learner)
+    state, obs = world.reset(learner.shape[0], torch.Generator().manual_seed(seed))
+    alive = torch.ones(learner.shape[0], dtype=torch.bool)
+    for _ in range(max_steps):
+        state2, obs2, _, term, _ = world.step(state, greedy[learner, disc(obs)])
+        state.xy = torch.where(alive[:, None], state2.xy, state.xy)
+        obs = torch.where(alive[:, None], obs2, obs)
+        alive &= ~term
+    return float(alive.double().mean())
+
+
+def test_default_qirl_learns_obstacle_avoidance_on_a_small_grid():
+    torch.set_num_threads(1)
+    grid = generate_map("sparse", height=120, width=160, seed=0, num_obstacles=8)
+    disc = RangeDiscretizer(16, edges=(10.0,))
+    L, frames, limit = 8, 20_000, 500
+    hp = Hyperparameters.create(L, eta=0.1, gamma=0.99, epsilon=0.1, seed=list(range(L)))
+    runner = NavRunner(GridNavEnv(L, grid, task="wander", max_steps=limit, seed=0), make_qirl(), hp, 20_000, disc)
+    res = runner.run(max_steps=frames)
+    done = res.episodes_done
+    assert bool((done >= 20).all()), done
+    steps = res.steps.to(torch.float64)
+    first = float(steps[:, :10].mean())
+    last = float(torch.stack([steps[l, int(done[l]) - 10:int(done[l])].mean() for l in range(L)]).mean())
+    assert last > 1.2 * first, (first, last)
+    world = GridWorld(grid, GridParams(task="wander", max_steps=limit))
+    trained = greedy_survival(world, runner.greedy_actions(), disc, 20, limit, seed=1)
+    untrained = greedy_survival(world, torch.zeros(L, disc.num_states, dtype=torch.int64), disc, 20, limit, seed=1)
+    assert untrained < 0.2, untrained
+    assert trained >= 0.8, trained
