@@ -16,13 +16,14 @@ torchrl = pytest.importorskip("torchrl")
 from torchrl.data import Bounded, Categorical, Composite, Unbounded  # noqa: E402
 from torchrl.envs import EnvBase  # noqa: E402
 
-from qirl_torch import amplify, amplify_to  # noqa: E402
+from qirl_torch import amplify, amplify_to, probabilities  # noqa: E402
 from qirl_torch.neural import (  # noqa: E402
     AmplitudeActor,
     AmplitudeNetwork,
     NeuralQiRLLoss,
     ValueNetwork,
     amplification_target,
+    amplitude_actor,
     evaluate_policy,
     infidelity,
     train_neural_qirl,
@@ -338,3 +339,26 @@ def test_one_dimensional_corridor_is_learned():
     assert float(before) < 0.6
     assert float(after["success"].float().mean()) >= 0.9
     assert float(after["steps"][after["success"]].float().mean()) <= 8
+
+
+def test_unbounded_observation_dimensions_are_left_unstandardised():
+    """Spec bounds standardise only where both are finite (CartPole's velocities are +-inf)."""
+    inf = float("inf")
+    spec = Bounded(low=torch.tensor([-4.8, -inf, -0.42, -3.0]), high=torch.tensor([4.8, inf, 0.42, 1.0]), shape=(4,))
+    net = AmplitudeNetwork.from_spec(spec, Categorical(2))
+    torch.testing.assert_close(net.obs_loc, torch.tensor([0.0, 0.0, 0.0, -1.0]))
+    torch.testing.assert_close(net.obs_scale, torch.tensor([4.8, 1.0, 0.42, 2.0]))
+    net = AmplitudeNetwork.from_spec(Unbounded(shape=(3,)), Categorical(2))
+    assert net.obs_loc.tolist() == [0.0] * 3 and net.obs_scale.tolist() == [1.0] * 3
+    obs = torch.tensor([[0.1, 25.0, -0.2]])  # a large unbounded value stays finite and normalised
+    p = probabilities(net(obs))
+    assert bool(torch.isfinite(p).all()) and abs(float(p.sum()) - 1) < 1e-5
+
+
+def test_amplitude_actor_runs_cartpole_through_torchrl_gymenv():
+    from torchrl.envs import GymEnv
+
+    env = GymEnv("CartPole-v1")
+    env.set_seed(0)
+    rollout = env.rollout(20, amplitude_actor(env))
+    assert rollout["action"].shape[0] >= 1 and bool(torch.isfinite(rollout["probs"]).all())

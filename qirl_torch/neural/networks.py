@@ -99,10 +99,21 @@ def _norm_buffers(module: nn.Module, obs_dim: int, loc, scale) -> None:
 
 
 def _spec_norm(spec) -> tuple[torch.Tensor, torch.Tensor]:
-    """(loc, scale) = midpoint and half-width of a Bounded spec's last dim (first batch row)."""
-    low = torch.as_tensor(spec.space.low, dtype=torch.float32).reshape(-1, spec.shape[-1])[0]
-    high = torch.as_tensor(spec.space.high, dtype=torch.float32).reshape(-1, spec.shape[-1])[0]
-    return (high + low) / 2, ((high - low) / 2).clamp_min(1e-6)
+    """(loc, scale) ``[obs_dim]`` each from an observation spec's bounds (first batch row): the
+    midpoint and half-width where both bounds are finite, and loc 0, scale 1 (no standardisation)
+    in every other dimension, e.g. CartPole's velocities (bounds +-inf) or an ``Unbounded`` spec.
+    For unbounded observations that are far from unit scale, pass ``obs_loc``/``obs_scale``
+    yourself or standardise in the env (TorchRL's ``ObservationNorm`` or ``VecNorm`` transforms)."""
+    dim = int(spec.shape[-1])
+    space = getattr(spec, "space", None)
+    if getattr(space, "low", None) is None or getattr(space, "high", None) is None:
+        return torch.zeros(dim), torch.ones(dim)
+    low = torch.as_tensor(space.low, dtype=torch.float32).reshape(-1, dim)[0]
+    high = torch.as_tensor(space.high, dtype=torch.float32).reshape(-1, dim)[0]
+    finite = torch.isfinite(low) & torch.isfinite(high) & torch.isfinite(high - low)
+    loc = torch.where(finite, (high + low) / 2, 0.0)
+    scale = torch.where(finite, ((high - low) / 2).clamp_min(1e-6), 1.0)
+    return loc, scale
 
 
 class _ArchitectureMixin:
