@@ -362,3 +362,38 @@ def test_amplitude_actor_runs_cartpole_through_torchrl_gymenv():
     env.set_seed(0)
     rollout = env.rollout(20, amplitude_actor(env))
     assert rollout["action"].shape[0] >= 1 and bool(torch.isfinite(rollout["probs"]).all())
+
+
+@pytest.mark.parametrize("loss_cls", ["ClipPPOLoss", "A2CLoss"])
+def test_torchrl_policy_gradient_losses_train_the_amplitude_actor_unchanged(loss_cls):
+    """ClipPPOLoss/A2CLoss call actor.get_dist(td): its log_prob of the collected actions equals the
+    log |alpha_a|^2 the actor wrote (PPO's ratio is 1 on fresh data, so its objective is -mean(A)),
+    and the loss back-propagates into the network. One-hot actions (CartPole) and index actions."""
+    import torchrl.objectives as objectives
+    from torchrl.envs import GymEnv
+    from torchrl.objectives.value import GAE
+
+    env = GymEnv("CartPole-v1")
+    env.set_seed(0)
+    torch.manual_seed(0)
+    actor = amplitude_actor(env)
+    critic = value_operator(ValueNetwork.from_spec(env.observation_spec["observation"]))
+    with torch.no_grad():
+        td = env.rollout(40, actor)
+        GAE(gamma=0.99, lmbda=0.95, value_network=critic)(td)
+    dist = actor.get_dist(td)
+    torch.testing.assert_close(dist.log_prob(td["action"]), td["action_log_prob"])
+    out = getattr(objectives, loss_cls)(actor, critic)(td.clone())
+    if loss_cls == "ClipPPOLoss":
+        torch.testing.assert_close(out["loss_objective"], -td["advantage"].mean(), rtol=1e-5, atol=1e-6)
+    sum(v for k, v in out.items() if k.startswith("loss_")).backward()
+    assert all(p.grad is not None and bool(torch.isfinite(p.grad).all()) for p in actor.network.parameters())
+    assert sum(float(p.grad.abs().sum()) for p in actor.network.parameters()) > 0
+
+    index_actor = AmplitudeActor(AmplitudeNetwork(3, 4, hidden=(8,)), spec=Categorical(4), in_keys=("observation",))
+    batch = TensorDict({"observation": torch.randn(6, 3)}, batch_size=[6])
+    with torch.no_grad():
+        index_actor(batch)
+    assert batch["action"].shape == (6,)
+    torch.testing.assert_close(index_actor.get_dist(batch).log_prob(batch["action"]), batch["action_log_prob"])
+    assert index_actor.log_prob_keys == ["action_log_prob"] and index_actor.dist_sample_keys == ["action"]

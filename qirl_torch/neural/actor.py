@@ -113,10 +113,28 @@ class AmplitudeActor(TensorDictModuleBase):
         obs, mask = self._inputs(td)
         return self.network(obs, mask)
 
-    def get_dist(self, td: TensorDictBase) -> torch.distributions.Categorical:
-        """``torch.distributions.Categorical`` over action indices with probs |alpha|^2."""
+    def get_dist(self, td: TensorDictBase) -> torch.distributions.Distribution:
+        """The measurement's distribution, probs |alpha_theta(s)|^2 (eq. 7), differentiable:
+        ``Categorical`` over action indices, or ``OneHotCategorical`` where the action spec is
+        one-hot (as ``GymEnv("CartPole-v1")``'s), so that ``dist.log_prob(td["action"])`` reads the
+        actions this actor wrote. This is the interface TorchRL's ``ClipPPOLoss``/``PPOLoss``/
+        ``A2CLoss`` call (``actor.get_dist(td)``), which therefore train an amplitude network
+        unchanged."""
         a = self.amplitudes(td)
-        return torch.distributions.Categorical(probs=(a.real.square() + a.imag.square()).to(torch.float32))
+        probs = (a.real.square() + a.imag.square()).to(torch.float32)
+        if self.action_encoding == "one_hot":
+            return torch.distributions.OneHotCategorical(probs=probs)
+        return torch.distributions.Categorical(probs=probs)
+
+    @property
+    def log_prob_keys(self) -> list:
+        """As ``ProbabilisticTensorDictModule.log_prob_keys`` (the PPO and A2C losses read it)."""
+        return [self.log_prob_key]
+
+    @property
+    def dist_sample_keys(self) -> list:
+        """As ``ProbabilisticTensorDictModule.dist_sample_keys``: the action key."""
+        return [self._out[0]]
 
     def _uniforms(self, n: int, device) -> torch.Tensor:
         c = int(self.counter)
