@@ -17,6 +17,8 @@ Parts (``--parts``):
   Greedy success from the fixed start, measured along training; greedy trajectories drawn.
 * ``random``, beyond the paper: random starts and goals (the goal bearing in the state) in training;
   greedy success on held-out start-goal pairs (drawn from another generator).
+* ``reference``: a hand-written memoryless policy over the same 2048 states (:func:`bearing_follower`)
+  on the fixed pairs and the held-out pairs: what this discretisation allows, without learning.
 
 Pictures and ``grid_navigation_<parts>.json`` go to ``--out`` (default ``outputs/grid_navigation``);
 ``--out docs/img`` regenerates the documentation's figures. Results: docs/results-navigation.md.
@@ -219,17 +221,27 @@ def fig6(args, written) -> dict:
           f"time limit {args.wander_limit}")
     out = {}
     for map_name in MAPS:
-        fig, axes = plt.subplots(1, 2, figsize=(11, 3.8))
-        for name in METHODS:
+        fig, axes = plt.subplots(1, 3, figsize=(15, 3.9))
+        for name in args.methods:
             t0 = time.perf_counter()
             runner = make_runner(name, map_name, "wander", L, T, args, disc)
-            res = runner.run(max_steps=T)
-            wall = time.perf_counter() - t0
+            world = GridWorld(map_name, GridParams(task="wander", max_steps=args.wander_limit))
+            # greedy survival along training: 20 random starts per learner, 2000 steps
+            ckpts = [f for f in (300, 1000, 3000, 10_000, 30_000, 100_000, 300_000, 1_000_000, 3_000_000) if f < T] + [T]
+            learner20, surv_curve, eval_s = torch.arange(L).repeat_interleave(20), [], 0.0
+            for f in ckpts:
+                runner.run(max_steps=f - runner.counter)
+                t1 = time.perf_counter()
+                g = greedy_rollout(world, runner.greedy_actions(), disc, learner20, torch.Generator().manual_seed(2000), 2000)
+                surv_curve.append((~g["collided"]).reshape(L, 20).double().mean(1).numpy())
+                eval_s += time.perf_counter() - t1
+            res = runner.result()
+            wall = time.perf_counter() - t0 - eval_s
+            surv_curve = np.stack(surv_curve, 1)  # [L, checkpoints]
             if bool((res.episodes_done >= runner.num_episodes).any()):
                 raise RuntimeError("a learner ran out of recorded episodes; raise num_episodes")
             curve = np.stack([binned(res, l, T, bins) for l in range(L)])  # [L, bins]
-            # greedy survival: 100 random starts per learner, up to wander_limit steps
-            world = GridWorld(map_name, GridParams(task="wander", max_steps=args.wander_limit))
+            # final greedy survival: 100 random starts per learner, up to wander_limit steps
             learner = torch.arange(L).repeat_interleave(100)
             g = greedy_rollout(world, runner.greedy_actions(), disc, learner, torch.Generator().manual_seed(1000),
                                args.wander_limit)
@@ -240,30 +252,42 @@ def fig6(args, written) -> dict:
             r = {"wall_s": wall, "episodes": res.episodes_done.tolist(), "curve": curve.tolist(), "frame_edges": edges.tolist(),
                  "steps_at_frames": {str(f): c for f, c in at.items()}, "greedy_survival": mean_ci(surv),
                  "greedy_steps": mean_ci(g["steps"].reshape(L, 100).double().mean(1).numpy()),
-                 "collisions": int(res.terminated.sum())}
+                 "collisions": int(res.terminated.sum()), "greedy_frames": ckpts, "greedy_survival_curve": surv_curve.tolist()}
             out.setdefault(map_name, {})[name] = r
             print(f"  {map_name:9s} {name:17s} episodes/learner {np.mean(r['episodes']):8.0f}  steps/episode at frames "
                   + " -> ".join(f"{f:.0e}: {fmt_ci(c)}" for f, c in at.items()) + "; greedy survival of "
-                  f"{args.wander_limit} steps {fmt_ci(r['greedy_survival'], 2)}  ({wall:.0f} s)", flush=True)
+                  f"{args.wander_limit} steps {fmt_ci(r['greedy_survival'], 2)}; survives 2000 steps along training "
+                  + " ".join(f"{f:.0e}: {v:.2f}" for f, v in zip(ckpts, surv_curve.mean(0))) + f"  ({wall:.0f} s training)",
+                  flush=True)
             x = frame_edges(T, bins)[1:]
             m, lo, hi = band(curve)
             axes[0].plot(x, m, color=COLORS[name], label=LABELS[name])
             axes[0].fill_between(x, lo, hi, color=COLORS[name], alpha=0.2)
-            # the paper's axis: 10000/steps against the episode number, the first episodes every learner ran
+            m, lo, hi = band(surv_curve)
+            axes[2].plot(ckpts, m, "o-", ms=3, color=COLORS[name], label=LABELS[name])
+            axes[2].fill_between(ckpts, lo, hi, color=COLORS[name], alpha=0.2)
+            # the paper's axis: 10000/steps against the episode number (the episodes every learner ran),
+            # per learner averaged over log-spaced bins of episodes
             e = int(res.episodes_done.min())
-            e = min(e, 2000)
-            inv = 10000.0 / res.steps[:, :e].double().numpy()
-            m, lo, hi = band(inv)
-            axes[1].plot(np.arange(1, e + 1), m, color=COLORS[name], label=LABELS[name], lw=0.8)
-            axes[1].fill_between(np.arange(1, e + 1), lo, hi, color=COLORS[name], alpha=0.15)
+            inv = 10000.0 / res.steps[:, :e].double().numpy()  # [L, e]
+            ep_edges = np.unique(np.geomspace(1, e + 1, 30).astype(np.int64))
+            inv_b = np.stack([inv[:, a - 1:b - 1].mean(1) for a, b in zip(ep_edges[:-1], ep_edges[1:])], 1)
+            m, lo, hi = band(inv_b)
+            xe = ep_edges[:-1]
+            axes[1].plot(xe, m, color=COLORS[name], label=LABELS[name])
+            axes[1].fill_between(xe, lo, hi, color=COLORS[name], alpha=0.2)
         axes[0].set_xlabel("training frames (env steps per learner)")
         axes[0].set_ylabel("steps per episode (episodes ending in the bin)")
         axes[0].set_yscale("log")
         axes[0].set_xscale("log")
-        axes[1].set_xlabel("episode")
-        axes[1].set_ylabel("10000 / steps")
+        axes[1].set_xlabel("episode (first episode of a log-spaced bin)")
+        axes[1].set_ylabel("10000 / steps (mean over the bin)")
         axes[1].set_xscale("log")
         axes[1].set_yscale("log")
+        axes[2].set_xscale("log")
+        axes[2].set_xlabel("training frames (env steps per learner)")
+        axes[2].set_ylabel("greedy policy: survives 2000 steps")
+        axes[2].set_ylim(-0.03, 1.03)
         axes[0].legend(fontsize=8)
         fig.suptitle(f"Fig. 6 analogue, obstacle avoidance, {map_name} map: mean of {L} seeds, 95 % bootstrap bands",
                      fontsize=10)
@@ -307,7 +331,7 @@ def fig7(args, written) -> dict:
         world = FixedPairWorld(map_name, params, start, goal)
         fig_c, ax_c = plt.subplots(1, 2, figsize=(11, 3.8))
         fig_t, ax_t = plt.subplots(2, 2, figsize=(12, 8.6))
-        for mi, name in enumerate(METHODS):
+        for mi, name in enumerate(args.methods):
             t0 = time.perf_counter()
             runner = make_runner(name, map_name, "navigation", L, T, args, disc, pair=(start, goal))
             x, greedy_curve = [], []
@@ -339,7 +363,8 @@ def fig7(args, written) -> dict:
                  "jittered_success": proportion_ci(int(gj["success"].sum()), L * 20),
                  "jittered_per_seed": mean_ci(gj["success"].reshape(L, 20).double().mean(1).numpy()),
                  "train_success_last": mean_ci(train_success[:, -1]), "train_success": train_success.tolist(),
-                 "first_success_frame": first_success_frames(res)}
+                 "first_success_frame": first_success_frames(res),
+                 "train_ends": {k: int(v) for k, v in episode_ends(res).items()}}
             out.setdefault(map_name, {})[name] = r
             print(f"  {map_name:9s} {name:17s} greedy success from the start {n_ok}/{L} {fmt_ci(r['greedy_success'], 2)}"
                   f" (collisions {r['greedy_collisions']}, time limit {r['greedy_time_limit']}); first success in training: "
@@ -390,6 +415,14 @@ def jittered_starts(world: FixedPairWorld, n: int, radius: int, gen: torch.Gener
     return torch.stack(out)
 
 
+def episode_ends(res) -> dict:
+    """How the recorded training episodes ended: counts of goal, collision and time limit."""
+    e = res.episodes_done
+    valid = torch.arange(res.steps.shape[1])[None, :] < e[:, None]  # [L, E]
+    goal, term = res.success & valid, res.terminated & valid
+    return {"goal": goal.sum(), "collision": (term & ~goal).sum(), "time_limit": (valid & ~term).sum()}
+
+
 def first_success_frames(res) -> list:
     """Per learner, the frame at which its first successful episode ended (None if none)."""
     out = []
@@ -403,7 +436,7 @@ def first_success_frames(res) -> list:
 # ------------------------------------------------------------------ random starts and goals
 def random_pairs(args, written) -> dict:
     disc = RangeDiscretizer(16, edges=(10.0,), bearing_sectors=8)
-    L, T, checks, P = args.seeds, args.random_steps, args.checkpoints, 100
+    L, T, checks, P = args.seeds, args.random_steps, max(args.checkpoints // 2, 1), 100
     print(f"Random starts and goals: {L} seeds x {T:.0e} steps per method and map, {disc.num_states} states; greedy "
           f"success on {P} held-out start-goal pairs per map")
     out = {}
@@ -414,7 +447,7 @@ def random_pairs(args, written) -> dict:
         # held-out pairs: another generator than the training env's (seed 0)
         state, _ = world.reset(P, torch.Generator().manual_seed(12345))
         starts, goals = state.xy.clone(), state.goal.clone()
-        for name in METHODS:
+        for name in args.methods:
             t0 = time.perf_counter()
             runner = make_runner(name, map_name, "navigation", L, T, args, disc)
             x, curve = [], []
@@ -446,10 +479,60 @@ def random_pairs(args, written) -> dict:
     return out
 
 
+def bearing_follower(disc: RangeDiscretizer, order=(0, -1, 1, -2, 2, -3, 3, 4)) -> torch.Tensor:
+    """A hand-written policy over the learners' own states, int64 ``[1, S]``: move towards the goal's
+    bearing sector if that sector reads free, else to the first free sector in ``order`` (offsets
+    from the bearing sector; clockwise first), else the bearing sector. Not learned: it shows what
+    a memoryless policy over this discretisation can reach."""
+    bins, bearing = disc.decode(torch.arange(disc.num_states))
+    free = bins == disc.num_bins - 1  # [S, 8]
+    action = bearing.clone()
+    for o in reversed(order):
+        k = (bearing + o) % 8
+        action = torch.where(free.gather(1, k[:, None]).squeeze(1), k, action)
+    return action[None]
+
+
+def reference(args, written) -> dict:
+    disc = RangeDiscretizer(16, edges=(10.0,), bearing_sectors=8)
+    policy, out = bearing_follower(disc), {}
+    print("Reference (not learned): the bearing follower over the same 2048 states")
+    for map_name in MAPS:
+        start, goal = PAIRS[map_name]
+        world = FixedPairWorld(map_name, GridParams(task="navigation", max_steps=args.nav_limit), start, goal)
+        g = greedy_rollout(world, policy, disc, torch.zeros(1, dtype=torch.int64), torch.Generator().manual_seed(0),
+                           args.nav_limit, keep_paths=True)
+        jit = jittered_starts(world, 200, 20, torch.Generator().manual_seed(7))
+        gj = greedy_rollout(world, policy, disc, torch.zeros(200, dtype=torch.int64), torch.Generator().manual_seed(0),
+                            args.nav_limit, start=jit)
+        rw = GridWorld(map_name, GridParams(task="navigation", max_steps=args.nav_limit))
+        state, _ = rw.reset(100, torch.Generator().manual_seed(12345))  # the held-out pairs of the "random" part
+        gr = greedy_rollout(rw, policy, disc, torch.zeros(100, dtype=torch.int64), torch.Generator().manual_seed(0),
+                            args.nav_limit, start=state.xy, goal=state.goal)
+        out[map_name] = {"fixed_success": bool(g["success"][0]), "fixed_steps": int(g["steps"][0]),
+                         "open_fraction": g["open_fraction"],
+                         "jittered_success": proportion_ci(int(gj["success"].sum()), 200),
+                         "random_pairs_success": proportion_ci(int(gr["success"].sum()), 100),
+                         "random_pairs_collided": float(gr["collided"].double().mean())}
+        r = out[map_name]
+        print(f"  {map_name:9s} fixed pair: {'goal' if r['fixed_success'] else 'failed'} in {r['fixed_steps']} steps "
+              f"({r['open_fraction']:.2f} of them in the open-field state); jittered starts {fmt_ci(r['jittered_success'], 2)}; "
+              f"100 held-out random pairs {fmt_ci(r['random_pairs_success'], 2)} (collided {r['random_pairs_collided']:.2f})")
+        fig, ax = plt.subplots(figsize=(6, 4.4))
+        draw_paths(ax, world, g["paths"], ["goal" if r["fixed_success"] else "time limit"], start, goal,
+                   f"bearing follower (hand-written), {map_name} map: {r['fixed_steps']} steps")
+        ax.legend(fontsize=8, loc="lower left")
+        fig.tight_layout()
+        save(fig, os.path.join(args.out, f"nav_reference_{map_name}.png"), written)
+    return out
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--parts", nargs="+", default=["fig6", "fig7", "random"], choices=["fig6", "fig7", "random"])
+    parser.add_argument("--parts", nargs="+", default=["fig6", "fig7", "random", "reference"],
+                        choices=["fig6", "fig7", "random", "reference"])
     parser.add_argument("--out", default="outputs/grid_navigation", help="folder for the PNGs and the JSON")
+    parser.add_argument("--methods", nargs="+", default=list(METHODS), choices=METHODS)
     parser.add_argument("--quick", action="store_true", help="small budgets (about a minute)")
     parser.add_argument("--seeds", type=int, default=10, help="learners (seeds) per method")
     parser.add_argument("--eta", type=float, default=0.1, help="learning rate (the paper: 0.01)")
@@ -471,7 +554,7 @@ def main():
     t0 = time.perf_counter()
     results = {"args": vars(args), "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
                                               f"torch {torch.__version__}"}
-    parts = {"fig6": fig6, "fig7": fig7, "random": random_pairs}
+    parts = {"fig6": fig6, "fig7": fig7, "random": random_pairs, "reference": reference}
     for part in args.parts:
         results[part] = parts[part](args, written)
     results["wall_s"] = time.perf_counter() - t0
