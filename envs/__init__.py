@@ -17,17 +17,36 @@ from .tabular import (
     validate_mdp,
     value_iteration,
 )
-from .torchrl_env import MaskedRandomPolicy, TabularEnv
 
-# Robot navigation (Sec. V): grid world, corridor robot, sensors, discretiser, rendering.
-from . import gym_registration as _gym_registration  # registers the qirl/... gymnasium ids
+# Robot navigation (Sec. V): grid world, corridor robot, sensors, rendering.
+from . import gym_registration as _gym_registration  # registers the qirl/... gymnasium ids (entry-point strings)
 from .corridor import Corridor, CorridorParams, CorridorState, FloorPlan, diff_drive_step, office_floor_plan
-from .discretize import DiscretizeObservation, RangeDiscretizer
 from .grid_world import GridParams, GridState, GridWorld
 from .maps import builtin_map, generate_map, load_map, save_map_png
-from .nav_envs import CorridorEnv, CorridorGymEnv, GridNavEnv, GridNavGymEnv
 from .render import render, save_trajectories_png
 from .sensors import INFRARED, ULTRASONIC, RangeSensorModel, fuse_pair, range_tables
+
+# The TorchRL envs and transforms import torchrl (about a second): loaded on first use, so that
+# ``import qirl_torch`` (which needs only the MDP code above) does not import TorchRL.
+_LAZY = {
+    "MaskedRandomPolicy": "torchrl_env", "TabularEnv": "torchrl_env",
+    "DiscretizeObservation": "discretize", "RangeDiscretizer": "discretize",
+    "CorridorEnv": "nav_envs", "CorridorGymEnv": "nav_envs", "GridNavEnv": "nav_envs", "GridNavGymEnv": "nav_envs",
+}
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        import importlib
+
+        value = getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_LAZY))
 
 __all__ = [
     "MARKOV58_GOAL",
