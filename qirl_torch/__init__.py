@@ -1,8 +1,13 @@
-"""qirl-torch: quantum-inspired reinforcement learning (Dong, Chen, Chu, Tarn 2012) in PyTorch."""
+"""qirl-torch: quantum-inspired reinforcement learning (Dong, Chen, Chu, Tarn 2012) in PyTorch.
+
+``make_qirl()`` is the library's default configuration ("judged-action"); ``QiRL()`` is the paper's
+exact rule, kept as the reference (it does not learn from all-negative rewards:
+docs/results-standard-tasks.md)."""
 
 from .amplitudes import measure, most_probable_action, probabilities, sample_categorical, uniform_amplitudes
 from .baselines import QLearning, TDControl
 from .checkpoint_io import CheckpointError
+from .configs import CONFIGURATIONS, DEFAULT_CONFIGURATION, MatchedQiRL, config_hyperparameters, make_qirl
 from .hyperparameters import Hyperparameters
 from .learner import LearnerResult, TabularLearner, train
 from .operator import amplification_factors, amplification_scales, amplify
@@ -17,11 +22,18 @@ from .phase_matching import (
     matched_phase,
     shrink_to,
 )
+from .judged import JudgedQiRL
 from .qirl import QiRL
 from .schedules import GroverCap, MaxClamp, PaperSchedule, TruncatedSchedule, optimal_grover_iterations
 
 __all__ = [
+    "CONFIGURATIONS",
     "CheckpointError",
+    "DEFAULT_CONFIGURATION",
+    "JudgedQiRL",
+    "MatchedQiRL",
+    "config_hyperparameters",
+    "make_qirl",
     "GroverCap",
     "Hyperparameters",
     "LearnerResult",

@@ -120,13 +120,10 @@ def mean_ci(samples, confidence: float = 0.95, n_resamples: int = 2000, seed: in
 
 
 def proportion_ci(successes: int, total: int, confidence: float = 0.95) -> tuple[float, float, float]:
-    """A proportion and its Wilson score interval."""
-    from scipy.stats import norm
+    """A proportion and its Wilson score interval (``scipy.stats.binomtest(...).proportion_ci``)."""
+    from scipy.stats import binomtest
 
     if total == 0:
         return float("nan"), float("nan"), float("nan")
-    z = norm.ppf(0.5 + confidence / 2)
-    p = successes / total
-    centre = (p + z * z / (2 * total)) / (1 + z * z / total)
-    half = z * np.sqrt(p * (1 - p) / total + z * z / (4 * total * total)) / (1 + z * z / total)
-    return p, max(0.0, centre - half), min(1.0, centre + half)
+    ci = binomtest(int(successes), int(total)).proportion_ci(confidence_level=confidence, method="wilson")
+    return successes / total, float(ci.low), float(ci.high)

@@ -106,10 +106,22 @@ class Hyperparameters:
         """The Cartesian product of the given value lists (last axis fastest); others at defaults.
 
         ``Hyperparameters.grid(eta=[0.01, 0.05], start_state=[0, 14], seed=range(100))`` gives
-        2 * 2 * 100 learners. Use :meth:`grid_index` to reshape results to the grid.
+        2 * 2 * 100 learners. A single value (``eta=0.05``, a 0-d tensor) is an axis of length 1.
+        Use :meth:`grid_index` to reshape results to the grid.
         """
         names = list(axes)
-        lists = [list(axes[n]) for n in names]
+
+        def values(name, v):
+            if isinstance(v, (str, bytes)):
+                raise TypeError(f"grid axis {name!r} must be a number or a sequence of numbers, got {v!r}")
+            if isinstance(v, torch.Tensor):
+                return v.reshape(-1).tolist()
+            try:
+                return list(v)
+            except TypeError:
+                return [v]  # a scalar: one value
+
+        lists = [values(n, axes[n]) for n in names]
         if any(len(v) == 0 for v in lists):
             raise ValueError("every grid axis needs at least one value")
         combos = list(itertools.product(*lists))

@@ -183,3 +183,12 @@ def test_grid_is_the_cartesian_product():
     assert hp.batch_size == 30
     assert hp.eta.reshape(3, 2, 5)[:, 0, 0].tolist() == pytest.approx([0.01, 0.02, 0.03])
     assert hp.seed.reshape(3, 2, 5)[1, 1].tolist() == [0, 1, 2, 3, 4]
+
+
+def test_grid_takes_single_values_as_axes_of_length_one():
+    hp = Hyperparameters.grid(eta=0.05, gamma=torch.tensor(0.9), seed=range(3))
+    assert hp.batch_size == 3 and hp.eta.tolist() == pytest.approx([0.05] * 3) and hp.gamma.tolist() == pytest.approx([0.9] * 3)
+    with pytest.raises(TypeError, match="'eta'"):
+        Hyperparameters.grid(eta="0.05")
+    with pytest.raises(ValueError, match="at least one value"):
+        Hyperparameters.grid(eta=[])
