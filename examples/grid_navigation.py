@@ -292,7 +292,7 @@ def fig6(args, written) -> dict:
         fig.suptitle(f"Fig. 6 analogue, obstacle avoidance, {map_name} map: mean of {L} seeds, 95 % bootstrap bands",
                      fontsize=10)
         fig.tight_layout()
-        save(fig, os.path.join(args.out, f"nav_fig6_{map_name}.png"), written)
+        save(fig, os.path.join(args.out, f"gridnav_fig6_{map_name}.png"), written)
     return out
 
 
@@ -390,7 +390,7 @@ def fig7(args, written) -> dict:
         fig_c.suptitle(f"Fig. 7 setting, {map_name} map, start {start} -> goal {goal}: mean of {L} seeds, 95 % "
                        "bootstrap bands", fontsize=10)
         fig_c.tight_layout()
-        save(fig_c, os.path.join(args.out, f"nav_fig7_{map_name}_curves.png"), written)
+        save(fig_c, os.path.join(args.out, f"gridnav_fig7_{map_name}_curves.png"), written)
         handles, labels = ax_t.flat[0].get_legend_handles_labels()
         for ax in ax_t.flat[1:]:
             h, lab = ax.get_legend_handles_labels()
@@ -401,7 +401,7 @@ def fig7(args, written) -> dict:
         fig_t.legend(handles, labels, loc="lower center", ncol=4, fontsize=9)
         fig_t.suptitle(f"Fig. 7 analogue, {map_name} map, after {T:.0e} frames", fontsize=11)
         fig_t.tight_layout(rect=(0, 0.04, 1, 0.97))
-        save(fig_t, os.path.join(args.out, f"nav_fig7_{map_name}.png"), written)
+        save(fig_t, os.path.join(args.out, f"gridnav_fig7_{map_name}.png"), written)
     return out
 
 
@@ -475,7 +475,7 @@ def random_pairs(args, written) -> dict:
     axes[0].legend(fontsize=8)
     fig.suptitle(f"Random starts and goals: mean of {L} seeds, 95 % bootstrap bands", fontsize=10)
     fig.tight_layout()
-    save(fig, os.path.join(args.out, "nav_random_pairs.png"), written)
+    save(fig, os.path.join(args.out, "gridnav_random_pairs.png"), written)
     return out
 
 
@@ -523,7 +523,7 @@ def reference(args, written) -> dict:
                    f"bearing follower (hand-written), {map_name} map: {r['fixed_steps']} steps")
         ax.legend(fontsize=8, loc="lower left")
         fig.tight_layout()
-        save(fig, os.path.join(args.out, f"nav_reference_{map_name}.png"), written)
+        save(fig, os.path.join(args.out, f"gridnav_reference_{map_name}.png"), written)
     return out
 
 
