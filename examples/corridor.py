@@ -1,97 +1,240 @@
-"""Tabular QiRL on the office-corridor robot (Dong et al. 2012, Sec. V-B, Figs. 8 and 9).
+"""Tabular QiRL on the office-corridor robot (Dong et al. 2012, Sec. V-B, Figs. 8 and 9), on the fast path.
 
-The MT-R-like robot starts at the west end of the corridor and must enter the 4th room on the
-north side (reward -1 per step, +100 in the room, -100 on collision, time limit 400 steps). The six
-fused sensor readings (bins < 0.5 m, 0.5-1.5 m, >= 1.5 m) and eight odometry goal-bearing sectors
-give 3^6 x 8 = 5832 states. QiRL "paper" and "matched" and the TD baseline (Q-learning,
-epsilon-greedy: TDControl needs an MDP model) each train B learners; the script saves learning
-curves (docs/img/nav_fig9_curves.png: steps per episode and success rate) and the trajectories of
-the most probable action of the best QiRL learner (docs/img/nav_fig9_corridor.png).
+The MT-R-like robot starts at the west end of the corridor and must enter the pointed room (default
+the 4th on the north side, ``--room 3``; reward -1 per step, +100 in the room, -100 on collision,
+time limit 400 steps). State: the six fused sensor readings in three bins (< 0.5 m, 0.5-1.5 m,
+>= 1.5 m) and eight odometry goal-bearing sectors, 3^6 x 8 = 5832 states (``--bearings`` changes
+the number of sectors). Methods, all at the same frames: the library's default QiRL
+("judged-action"), the paper's rule ("paper"), Q-learning epsilon-greedy and Boltzmann.
 
-Run from the repository root: ``python examples/corridor.py [--quick] [--out docs/img]``.
+Each method trains ``--learners`` independent learners (seeds 0..L-1), each fed by ``--robots``
+robots (``NavRunner(robots_per_learner=R)``, one C kernel call per lockstep step), for ``--steps``
+robot-steps per learner. At ``--checkpoints`` points the greedy policy of every learner (QiRL: the
+most probable action; Q-learning: argmax Q) is evaluated on ``--eval-episodes`` fresh episodes
+(first episode of one robot each, own env seed; ``--final-episodes`` at the last): success (in the room), collision, timeout.
+``--noise`` scales both sensors' noise (sigma_abs, sigma_rel, dropout) by the given factors.
+
+Writes, under ``--out`` (default ``outputs/corridor``), per noise factor f: ``corridor_room{r}_noise{f}.json``
+(every number), ``..._curves.png`` (greedy success and training success vs robot-steps per learner,
+mean and 95 % bootstrap band over learners) and ``..._traj.png`` (greedy trajectories of the default
+QiRL learner with the median final success, legend start / goal room / path / collision), and
+prints what it wrote. ``--out docs/img`` regenerates the committed figures on purpose.
+
+Run from the repository root, e.g. ``OMP_NUM_THREADS=1 python examples/corridor.py --noise 1``.
 """
 
 import argparse
+import dataclasses
+import json
 import math
 import os
+import platform
 import time
 
 import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
 import torch  # noqa: E402
+from matplotlib.lines import Line2D  # noqa: E402
+from matplotlib.patches import Patch  # noqa: E402
 
-from qirl_envs import Corridor, CorridorEnv, RangeDiscretizer, save_trajectories_png  # noqa: E402
+from qirl_envs import Corridor, CorridorEnv, CorridorParams, RangeDiscretizer, office_floor_plan  # noqa: E402
+from qirl_envs.render import render_corridor  # noqa: E402
+from qirl_envs.sensors import INFRARED, ULTRASONIC  # noqa: E402
 from qirl_torch import Hyperparameters, QLearning  # noqa: E402
-from qirl_torch.configs import make_qirl  # noqa: E402
-from qirl_torch.env_runner import EnvRunner  # noqa: E402
+from qirl_torch.configs import config_hyperparameters, make_qirl  # noqa: E402
+from qirl_torch.evaluation import mean_ci, proportion_ci  # noqa: E402
+from qirl_torch.nav_runner import NavRunner  # noqa: E402
 
-parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-parser.add_argument("--quick", action="store_true", help="small run (about a minute)")
-parser.add_argument("--out", default="docs/img", help="folder for the PNGs")
-parser.add_argument("--learners", type=int, default=None, help="learners per algorithm (default 32, quick 16)")
-parser.add_argument("--steps", type=int, default=None, help="lockstep env steps per run (default 4000, quick 600)")
-args = parser.parse_args()
-torch.set_num_threads(1)
-os.makedirs(args.out, exist_ok=True)
-B = args.learners or (16 if args.quick else 32)
-T = args.steps or (600 if args.quick else 4000)
-ETA, GAMMA, EPSILON = 0.1, 0.99, 0.1
-angles = [math.radians(a) for a in (0.0, 45.0, 90.0, 180.0, -90.0, -45.0)]  # corridor.SENSOR_ANGLES_DEG
-disc = RangeDiscretizer(6, sectors=None, edges=(0.5, 1.5), bearing_sectors=8, sensor_angles=angles)
-print(f"Corridor: {B} learners x {T} steps per algorithm, {disc.num_states} states")
+METHODS = ("judged-action", "paper", "q-epsilon-greedy", "q-boltzmann")
+SENSOR_ANGLES = [math.radians(a) for a in (0.0, 45.0, 90.0, 180.0, -90.0, -45.0)]  # corridor.SENSOR_ANGLES_DEG
 
-results = {}
-for name in ("paper", "matched", "q-learning"):
-    env = CorridorEnv(B, seed=0)
-    alg = QLearning(torch.ones(disc.num_states, env.core.num_actions, dtype=torch.bool)) if name == "q-learning" else make_qirl(name)
-    hp = Hyperparameters.create(B, eta=ETA, gamma=GAMMA, epsilon=EPSILON, seed=list(range(B)))
-    runner = EnvRunner(env, alg, hp, num_episodes=10_000, discretizer=disc)
-    t0 = time.perf_counter()
-    res = runner.run(max_steps=T)
-    e = int(res.episodes_done.min())
-    succ = res.success.to(torch.float64)
-    results[name] = (runner, res)
-    print(f"  {name:10s} episodes/learner {float(res.episodes_done.float().mean()):6.1f}  success rate "
-          f"{float(succ.sum() / res.episodes_done.sum()):.3f}  collisions {int(res.terminated.sum() - res.success.sum())}"
-          f"  steps/episode first {float(res.steps[:, 0].float().mean()):.1f}, episode {e}: "
-          f"{float(res.steps[:, e - 1].float().mean()) if e else float('nan'):.1f}  ({time.perf_counter() - t0:.0f} s)")
 
-fig, axes = plt.subplots(1, 2, figsize=(9, 3.2))
-for name, (_, res) in results.items():
-    e = int(res.episodes_done.min())
-    axes[0].plot(range(1, e + 1), res.steps[:, :e].to(torch.float64).mean(0), label=name)
-    axes[1].plot(range(1, e + 1), res.success[:, :e].to(torch.float64).mean(0), label=name)
-axes[0].set_ylabel("steps per episode")
-axes[1].set_ylabel("success rate")
-for ax in axes:
-    ax.set_xlabel("episode")
-    ax.legend(fontsize=8)
-fig.suptitle(f"Office corridor, {B} learners each (means)", fontsize=9)
-fig.tight_layout()
-fig.savefig(os.path.join(args.out, "nav_fig9_curves.png"))
-plt.close(fig)
+def corridor_params(noise: float, max_steps: int) -> CorridorParams:
+    """Default corridor parameters with both sensors' noise (sigma_abs, sigma_rel, dropout) x ``noise``."""
+    scale = lambda m: dataclasses.replace(m, sigma_abs=m.sigma_abs * noise, sigma_rel=m.sigma_rel * noise,  # noqa: E731
+                                          dropout=min(1.0, m.dropout * noise))
+    return CorridorParams(ultrasonic=scale(ULTRASONIC), infrared=scale(INFRARED), max_steps=max_steps)
 
-# Trajectories of the most probable action of the QiRL ("matched") learner with the most successes.
-runner, res = results["matched"]
-best = int(res.success.sum(1).argmax())
-greedy = runner.greedy_actions()[best]
-core = Corridor()
-gen = torch.Generator().manual_seed(7)
-state, obs = core.reset(4, gen)
-paths, alive, ends, reached = [state.pose[:, :2].clone()], torch.ones(4, dtype=torch.bool), torch.full((4,), 400), torch.zeros(4, dtype=torch.bool)
-for t in range(400):
-    state, obs2, reward, term, trunc = core.step(state, greedy[disc(obs)], gen)
-    obs = torch.where(alive[:, None], obs2, obs)
-    reached |= alive & term & (reward > 0)
-    ends = torch.where(alive & (term | trunc), t + 1, ends)
-    alive &= ~(term | trunc)
-    paths.append(state.pose[:, :2].clone())
-    if not bool(alive.any()):
-        break
-traj = torch.stack(paths, 1)
-path = os.path.join(args.out, "nav_fig9_corridor.png")
-save_trajectories_png(path, core, [traj[i, : int(ends[i]) + 1] for i in range(4)],
-                      title=f"QiRL (matched), learner {best}: most probable action, {int(reached.sum())}/4 reached the room")
-print(f"  greedy QiRL trajectories: {int(reached.sum())}/4 reached the target room -> {path}")
+
+def make_algorithm(name: str, S: int, A: int):
+    if name.startswith("q-"):
+        return QLearning(torch.ones(S, A, dtype=torch.bool), name[2:].replace("-", "_"))
+    return make_qirl(name)
+
+
+def greedy_eval(greedy: torch.Tensor, episodes: int, seed: int, plan, params, disc) -> dict:
+    """Greedy policies ``greedy`` int64 ``[L, S]`` -> per learner success, collision, timeout
+    fractions and mean steps, float ``[L]``, over ``episodes`` first episodes (one robot each).
+
+    Runs on NavRunner with a frozen Q-learner (Q = one-hot of the greedy action, epsilon 0, eta
+    1e-30: the argmax never changes), one robot per (learner, episode), env seed ``seed``."""
+    L, S = greedy.shape
+    A = len(params.commands)
+    n = L * episodes
+    runner = NavRunner(CorridorEnv(n, plan=plan, params=params, seed=seed), QLearning(torch.ones(S, A, dtype=torch.bool)),
+                       Hyperparameters.create(n, eta=1e-30, epsilon=0.0, seed=list(range(n))), 1, disc)
+    runner.tables["q"].copy_(torch.nn.functional.one_hot(greedy, A).float().repeat_interleave(episodes, 0))
+    res = runner.run()
+    success = res.success[:, 0].view(L, episodes).float()
+    collision = (res.terminated[:, 0] & ~res.success[:, 0]).view(L, episodes).float()
+    return {"success": success.mean(1), "collision": collision.mean(1), "timeout": (1 - success - collision).mean(1),
+            "steps": res.steps[:, 0].view(L, episodes).float().mean(1)}
+
+
+def rollouts(greedy_row: torch.Tensor, n: int, seed: int, plan, params, disc):
+    """``n`` greedy episodes of one policy ``[S]`` in the torch core -> list of (path ``[T, 2]``, outcome)."""
+    core = Corridor(plan, params)
+    g = torch.Generator().manual_seed(seed)
+    state, obs = core.reset(n, g)
+    paths, alive = [state.pose[:, :2].clone()], torch.ones(n, dtype=torch.bool)
+    end, outcome = torch.full((n,), params.max_steps), ["timeout"] * n
+    for t in range(params.max_steps):
+        state, obs, reward, term, trunc = core.step(state, greedy_row[disc(obs)], g)
+        for i in (alive & term).nonzero().flatten().tolist():
+            outcome[i] = "goal" if reward[i] > 0 else "collision"
+        end = torch.where(alive & (term | trunc), t + 1, end)
+        alive &= ~(term | trunc)
+        paths.append(state.pose[:, :2].clone())
+        if not bool(alive.any()):
+            break
+    traj = torch.stack(paths, 1)
+    return [(traj[i, : int(end[i]) + 1].numpy(), outcome[i]) for i in range(n)]
+
+
+def draw_trajectories(path: str, plan, params, runs, title: str) -> None:
+    """Fig. 9 analogue: floor plan, target room, greedy paths, starts, collisions, legend."""
+    core = Corridor(plan, params)
+    x0, y0, x1, y1 = plan.bounds
+    fig, ax = plt.subplots(figsize=(10, 5.4))
+    ax.imshow(render_corridor(core, None, rays=False), extent=(x0, x1, y0, y1), origin="upper", interpolation="nearest")
+    for p, outcome in runs:
+        ax.plot(p[:, 0], p[:, 1], "-", color="tab:blue", lw=1.0, alpha=0.8)
+        ax.plot(p[0, 0], p[0, 1], "o", color="tab:green", ms=5)
+        if outcome == "collision":
+            ax.plot(p[-1, 0], p[-1, 1], "x", color="red", ms=8, mew=2)
+        elif outcome == "goal":
+            ax.plot(p[-1, 0], p[-1, 1], "*", color="gold", ms=9, mec="k")
+    handles = [Line2D([], [], marker="o", color="tab:green", ls="", label="start"),
+               Patch(color=(1.0, 0.78, 0.78), label="goal room"), Line2D([], [], color="tab:blue", label="path"),
+               Line2D([], [], marker="x", color="red", ls="", mew=2, label="collision"),
+               Line2D([], [], marker="*", color="gold", mec="k", ls="", label="reached the room")]
+    ax.legend(handles=handles, loc="lower right", fontsize=8, framealpha=0.9)
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_title(title, fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", default="outputs/corridor", help="folder for the PNGs and JSON")
+    parser.add_argument("--room", type=int, default=3, help="target room on the north side (paper's task: 3)")
+    parser.add_argument("--noise", type=float, nargs="+", default=[1.0], help="sensor-noise factors")
+    parser.add_argument("--methods", nargs="+", default=list(METHODS), choices=METHODS)
+    parser.add_argument("--learners", type=int, default=10)
+    parser.add_argument("--robots", type=int, default=128, help="robots per learner (one table)")
+    parser.add_argument("--steps", type=int, default=1_000_000, help="robot-steps per learner")
+    parser.add_argument("--checkpoints", type=int, default=10)
+    parser.add_argument("--eval-episodes", type=int, default=20, help="greedy episodes per learner at a checkpoint")
+    parser.add_argument("--final-episodes", type=int, default=100, help="greedy episodes per learner at the end")
+    parser.add_argument("--bearings", type=int, default=8, help="goal-bearing sectors of the discretiser")
+    parser.add_argument("--eta", type=float, default=0.1)
+    parser.add_argument("--epsilon", type=float, default=0.1)
+    parser.add_argument("--temperature", type=float, default=1.0, help="Boltzmann temperature")
+    parser.add_argument("--max-steps", type=int, default=400, help="episode time limit")
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    os.makedirs(args.out, exist_ok=True)
+    plan = office_floor_plan(target_room=("north", args.room))
+    disc = RangeDiscretizer(6, sectors=None, edges=(0.5, 1.5), bearing_sectors=args.bearings, sensor_angles=SENSOR_ANGLES)
+    S, A, L, R = disc.num_states, 5, args.learners, args.robots
+    lock_steps = math.ceil(args.steps / R / args.checkpoints)  # lockstep steps per checkpoint
+    frames = [lock_steps * R * (c + 1) for c in range(args.checkpoints)]
+    print(f"Corridor, target room north {args.room}: {len(args.methods)} methods x {L} learners x {R} robots, "
+          f"{frames[-1]} robot-steps per learner, {S} states; eta {args.eta}, gamma 0.99, epsilon {args.epsilon}, "
+          f"temperature {args.temperature}", flush=True)
+    written = []
+    for noise in args.noise:
+        params = corridor_params(noise, args.max_steps)
+        tag = f"corridor_room{args.room}_noise{noise:g}"
+        out = {"command": "python examples/corridor.py " + " ".join(os.sys.argv[1:]), "room": args.room, "noise": noise,
+               "learners": L, "robots_per_learner": R, "frames": frames, "states": S, "machine": platform.processor() or platform.machine(),
+               "torch": torch.__version__, "methods": {}}
+        for name in args.methods:
+            t0 = time.perf_counter()
+            hp = Hyperparameters.create(L, eta=args.eta, gamma=0.99, epsilon=args.epsilon, temperature=args.temperature,
+                                        seed=list(range(L)), **({} if name.startswith("q-") else config_hyperparameters(name)))
+            # episode records: more than the robots can end (a collision takes >= 1 step)
+            runner = NavRunner(CorridorEnv(L * R, plan=plan, params=params, seed=0), make_algorithm(name, S, A), hp,
+                               lock_steps * args.checkpoints * R // 4 + R, disc, robots_per_learner=R)
+            curve, train, prev_e, prev_s, eval_s = [], [], torch.zeros(L), torch.zeros(L), 0.0
+            for c in range(args.checkpoints):
+                res = runner.run(max_steps=lock_steps)
+                e, s = res.episodes_done.float(), res.success.float().sum(1)
+                train.append(((s - prev_s) / (e - prev_e).clamp_min(1)).tolist())
+                prev_e, prev_s = e, s
+                t1 = time.perf_counter()
+                n_ep = args.final_episodes if c == args.checkpoints - 1 else args.eval_episodes
+                ev = greedy_eval(runner.greedy_actions(), n_ep, 10_000 + c, plan, params, disc)
+                eval_s += time.perf_counter() - t1
+                curve.append({k: v.tolist() for k, v in ev.items()})
+            wall = time.perf_counter() - t0
+            final = curve[-1]
+            succ = mean_ci(final["success"])
+            pooled = proportion_ci(int(round(sum(final["success"]) * args.final_episodes)), L * args.final_episodes)
+            coll = mean_ci(final["collision"])
+            out["methods"][name] = {"curve": curve, "train_success": train, "wall_s": wall, "eval_s": eval_s,
+                                    "episodes": res.episodes_done.tolist(), "greedy": runner.greedy_actions().tolist(),
+                                    "final": {"success": succ, "success_pooled": pooled, "collision": coll,
+                                              "timeout": mean_ci(final["timeout"]), "steps": mean_ci(final["steps"])}}
+            print(f"  noise x{noise:g} {name:17s} greedy success {succ[0]:.3f} [{succ[1]:.3f}, {succ[2]:.3f}]  "
+                  f"collisions {coll[0]:.3f} [{coll[1]:.3f}, {coll[2]:.3f}]  timeouts {mean_ci(final['timeout'])[0]:.3f}  "
+                  f"training success (last part) {np.mean(train[-1]):.3f}  episodes/learner {float(e.mean()):.0f}  "
+                  f"{wall:.0f} s ({eval_s:.0f} s evaluating)", flush=True)
+        path = os.path.join(args.out, tag + ".json")
+        with open(path, "w") as f:
+            json.dump(out, f)
+        written.append(path)
+        # learning curves: greedy success and training-episode success, mean and 95 % band over learners
+        fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+        for name, m in out["methods"].items():
+            for ax, series in ((axes[0], [c["success"] for c in m["curve"]]), (axes[1], m["train_success"])):
+                stats = np.array([mean_ci(x) for x in series])
+                ax.plot(frames, stats[:, 0], label=name)
+                ax.fill_between(frames, stats[:, 1], stats[:, 2], alpha=0.2)
+        axes[0].set_ylabel("greedy success")
+        axes[1].set_ylabel("training-episode success")
+        for ax in axes:
+            ax.set_xlabel("robot-steps per learner")
+            ax.set_ylim(-0.02, 1.02)
+            ax.legend(fontsize=8)
+        fig.suptitle(f"Office corridor, room north {args.room}, sensor noise x{noise:g}: {L} learners per method "
+                     f"(mean, 95 % bootstrap band)", fontsize=9)
+        fig.tight_layout()
+        path = os.path.join(args.out, tag + "_curves.png")
+        fig.savefig(path, dpi=90)
+        plt.close(fig)
+        written.append(path)
+        # trajectories of the default QiRL learner with the median final greedy success
+        name = args.methods[0]
+        m = out["methods"][name]
+        order = np.argsort(m["curve"][-1]["success"], kind="stable")
+        learner = int(order[len(order) // 2])
+        runs = rollouts(torch.tensor(m["greedy"][learner]), 12, 123, plan, params, disc)
+        k = sum(o == "goal" for _, o in runs)
+        c = sum(o == "collision" for _, o in runs)
+        path = os.path.join(args.out, tag + "_traj.png")
+        draw_trajectories(path, plan, params, runs, f"{name}, learner {learner} (median), {frames[-1]} robot-steps, noise "
+                          f"x{noise:g}: greedy, 12 episodes: {k} reached the room, {c} collided, {12 - k - c} timed out")
+        written.append(path)
+    for p in written:
+        print("wrote", p)
+
+
+if __name__ == "__main__":
+    main()

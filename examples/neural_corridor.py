@@ -32,7 +32,7 @@ parser.add_argument("--quick", action="store_true", help="4096 frames (about a m
 parser.add_argument("--frames", type=int, default=12_288)
 parser.add_argument("--seed", type=int, default=0)
 parser.add_argument("--lr", type=float, default=1e-3)
-parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "..", "docs", "img", "neural_corridor_traj.png"))
+parser.add_argument("--out", default="outputs", help="folder for neural_corridor_traj.png (--out docs/img: the docs' figure)")
 args = parser.parse_args()
 frames = 4096 if args.quick else args.frames
 torch.set_num_threads(1)
@@ -77,6 +77,8 @@ print(f"greedy evaluation: success {ok.float().mean():.2f}, collisions {result['
 # 6. Trajectories of the first 8 robots on the floor plan, up to the pose before their last step.
 path = torch.stack(poses)  # [T + 1, 32, 2]
 trajs = [path[: int(result["steps"][b]), b] for b in range(8)]  # the pose after the last step is a reset pose
-save_trajectories_png(args.out, eval_env.core, trajs,
+os.makedirs(args.out, exist_ok=True)
+out_path = os.path.join(args.out, "neural_corridor_traj.png")
+save_trajectories_png(out_path, eval_env.core, trajs,
                       title=f"neural QiRL, {frames} frames, seed {args.seed}: {int(ok[:8].sum())}/8 reach the room")
-print("trajectories:", os.path.normpath(args.out))
+print("wrote", os.path.normpath(out_path))
