@@ -52,11 +52,12 @@ METHODS = ("judged-action", "paper", "q-epsilon-greedy", "q-boltzmann")
 SENSOR_ANGLES = [math.radians(a) for a in (0.0, 45.0, 90.0, 180.0, -90.0, -45.0)]  # corridor.SENSOR_ANGLES_DEG
 
 
-def corridor_params(noise: float, max_steps: int) -> CorridorParams:
+def corridor_params(noise: float, max_steps: int, collision_reward: float = -100.0) -> CorridorParams:
     """Default corridor parameters with both sensors' noise (sigma_abs, sigma_rel, dropout) x ``noise``."""
     scale = lambda m: dataclasses.replace(m, sigma_abs=m.sigma_abs * noise, sigma_rel=m.sigma_rel * noise,  # noqa: E731
                                           dropout=min(1.0, m.dropout * noise))
-    return CorridorParams(ultrasonic=scale(ULTRASONIC), infrared=scale(INFRARED), max_steps=max_steps)
+    return CorridorParams(ultrasonic=scale(ULTRASONIC), infrared=scale(INFRARED), max_steps=max_steps,
+                          collision_reward=collision_reward)
 
 
 def make_algorithm(name: str, S: int, A: int):
@@ -147,6 +148,7 @@ def main():
     parser.add_argument("--epsilon", type=float, default=0.1)
     parser.add_argument("--temperature", type=float, default=1.0, help="Boltzmann temperature")
     parser.add_argument("--max-steps", type=int, default=400, help="episode time limit")
+    parser.add_argument("--collision-reward", type=float, default=-100.0, help="paper: -100")
     args = parser.parse_args()
     torch.set_num_threads(1)
     os.makedirs(args.out, exist_ok=True)
@@ -160,8 +162,8 @@ def main():
           f"temperature {args.temperature}", flush=True)
     written = []
     for noise in args.noise:
-        params = corridor_params(noise, args.max_steps)
-        tag = f"corridor_room{args.room}_noise{noise:g}"
+        params = corridor_params(noise, args.max_steps, args.collision_reward)
+        tag = f"corridor_room{args.room}_noise{noise:g}" + ("" if args.collision_reward == -100 else f"_coll{-args.collision_reward:g}")
         out = {"command": "python examples/corridor.py " + " ".join(os.sys.argv[1:]), "room": args.room, "noise": noise,
                "learners": L, "robots_per_learner": R, "frames": frames, "states": S, "machine": platform.processor() or platform.machine(),
                "torch": torch.__version__, "methods": {}}
