@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import platform
 import time
@@ -368,7 +367,8 @@ def fig7(args, written) -> dict:
             out.setdefault(map_name, {})[name] = r
             print(f"  {map_name:9s} {name:17s} greedy success from the start {n_ok}/{L} {fmt_ci(r['greedy_success'], 2)}"
                   f" (collisions {r['greedy_collisions']}, time limit {r['greedy_time_limit']}); first success in training: "
-                  f"{sum(f is not None for f in r['first_success_frame'])}/{L} seeds; from jittered starts {fmt_ci(r['jittered_success'], 2)}; "
+                  f"{sum(f is not None for f in r['first_success_frame'])}/{L} seeds; "
+                  f"from jittered starts {fmt_ci(r['jittered_success'], 2)}; "
                   f"training-episode success, last 5 % of frames {fmt_ci(r['train_success_last'], 2)}  ({wall:.0f} s)",
                   flush=True)
             m, lo, hi = band(greedy_curve)
@@ -464,7 +464,8 @@ def random_pairs(args, written) -> dict:
                  "held_out_collisions": float(g["collided"].double().mean()), "open_fraction": g["open_fraction"]}
             out.setdefault(map_name, {})[name] = r
             print(f"  {map_name:9s} {name:17s} greedy success on held-out pairs {fmt_ci(r['held_out_success'], 3)} "
-                  f"(collided {r['held_out_collisions']:.3f}; steps in the open-field state {r['open_fraction']:.2f})  ({wall:.0f} s)", flush=True)
+                  f"(collided {r['held_out_collisions']:.3f}; steps in the open-field state {r['open_fraction']:.2f})  "
+                  f"({wall:.0f} s)", flush=True)
             m, lo, hi = band(curve)
             axes[k].plot(x, m, color=COLORS[name], label=LABELS[name])
             axes[k].fill_between(x, lo, hi, color=COLORS[name], alpha=0.2)
