@@ -149,6 +149,9 @@ def main():
     parser.add_argument("--temperature", type=float, default=1.0, help="Boltzmann temperature")
     parser.add_argument("--max-steps", type=int, default=400, help="episode time limit")
     parser.add_argument("--collision-reward", type=float, default=-100.0, help="paper: -100")
+    parser.add_argument("--train-starts", choices=("start", "corridor"), default="start",
+                        help="training episodes start at the paper's start (default) or anywhere along the corridor "
+                             "(x 1-14 m, any heading: exploring starts); evaluation always from the paper's start")
     args = parser.parse_args()
     torch.set_num_threads(1)
     os.makedirs(args.out, exist_ok=True)
@@ -164,6 +167,11 @@ def main():
     for noise in args.noise:
         params = corridor_params(noise, args.max_steps, args.collision_reward)
         tag = f"corridor_room{args.room}_noise{noise:g}" + ("" if args.collision_reward == -100 else f"_coll{-args.collision_reward:g}")
+        train_plan, train_params = plan, params
+        if args.train_starts == "corridor":  # exploring starts: uniform x in [1, 14] m, y 1 +- 0.3 m, any heading
+            train_plan = dataclasses.replace(plan, start=(7.5, plan.start[1], 0.0))
+            train_params = dataclasses.replace(params, start_jitter=(6.5, 0.3, math.pi))
+            tag += "_corridorstarts"
         out = {"command": "python examples/corridor.py " + " ".join(os.sys.argv[1:]), "room": args.room, "noise": noise,
                "learners": L, "robots_per_learner": R, "frames": frames, "states": S, "machine": platform.processor() or platform.machine(),
                "torch": torch.__version__, "methods": {}}
@@ -172,7 +180,7 @@ def main():
             hp = Hyperparameters.create(L, eta=args.eta, gamma=0.99, epsilon=args.epsilon, temperature=args.temperature,
                                         seed=list(range(L)), **({} if name.startswith("q-") else config_hyperparameters(name)))
             # episode records: more than the robots can end (a collision takes >= 1 step)
-            runner = NavRunner(CorridorEnv(L * R, plan=plan, params=params, seed=0), make_algorithm(name, S, A), hp,
+            runner = NavRunner(CorridorEnv(L * R, plan=train_plan, params=train_params, seed=0), make_algorithm(name, S, A), hp,
                                lock_steps * args.checkpoints * R // 4 + R, disc, robots_per_learner=R)
             curve, train, prev_e, prev_s, eval_s = [], [], torch.zeros(L), torch.zeros(L), 0.0
             for c in range(args.checkpoints):
