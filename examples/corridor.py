@@ -131,6 +131,29 @@ def draw_trajectories(path: str, plan, params, runs, title: str) -> None:
     plt.close(fig)
 
 
+def draw_curves(path: str, out: dict, title: str) -> None:
+    """Greedy success and training-episode success vs robot-steps per learner, one line per method
+    (mean over learners, 95 % bootstrap band); ``out`` as written to the JSON."""
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+    frames = out["frames"]
+    for name, m in out["methods"].items():
+        for ax, series in ((axes[0], [c["success"] for c in m["curve"]]), (axes[1], m["train_success"])):
+            stats = np.array([mean_ci(x) for x in series])
+            ax.plot(frames, stats[:, 0], label=name)
+            ax.fill_between(frames, stats[:, 1], stats[:, 2], alpha=0.2)
+    axes[0].set_ylabel("greedy success (from the start)")
+    axes[1].set_ylabel("training-episode success")
+    for ax in axes:
+        ax.set_xlabel("robot-steps per learner")
+        ax.set_ylim(-0.02, 1.02)
+        ax.legend(fontsize=8)
+    learners = len(next(iter(out["methods"].values()))["curve"][0]["success"])
+    fig.suptitle(f"{title}: {learners} learners per method (mean, 95 % bootstrap band)", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", default="outputs/corridor", help="folder for the PNGs and JSON")
@@ -152,9 +175,21 @@ def main():
     parser.add_argument("--train-starts", choices=("start", "corridor"), default="start",
                         help="training episodes start at the paper's start (default) or anywhere along the corridor "
                              "(x 1-14 m, any heading: exploring starts); evaluation always from the paper's start")
+    parser.add_argument("--merge", nargs="+", default=None, metavar="JSON",
+                        help="only draw one curves figure (--out/--merge-name) from JSONs of runs at the same frames")
+    parser.add_argument("--merge-name", default="corridor_merged_curves.png")
     args = parser.parse_args()
     torch.set_num_threads(1)
     os.makedirs(args.out, exist_ok=True)
+    if args.merge:
+        runs = [json.load(open(p)) for p in args.merge]
+        merged = {**runs[0], "methods": {k: v for r in runs for k, v in r["methods"].items()}}
+        if any(r["frames"] != runs[0]["frames"] for r in runs):
+            raise SystemExit("--merge: the runs have different frames")
+        path = os.path.join(args.out, args.merge_name)
+        draw_curves(path, merged, f"Office corridor, room north {runs[0]['room']}, sensor noise x{runs[0]['noise']:g}")
+        print("wrote", path)
+        return
     plan = office_floor_plan(target_room=("north", args.room))
     disc = RangeDiscretizer(6, sectors=None, edges=(0.5, 1.5), bearing_sectors=args.bearings, sensor_angles=SENSOR_ANGLES)
     S, A, L, R = disc.num_states, 5, args.learners, args.robots
@@ -210,25 +245,8 @@ def main():
         with open(path, "w") as f:
             json.dump(out, f)
         written.append(path)
-        # learning curves: greedy success and training-episode success, mean and 95 % band over learners
-        fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
-        for name, m in out["methods"].items():
-            for ax, series in ((axes[0], [c["success"] for c in m["curve"]]), (axes[1], m["train_success"])):
-                stats = np.array([mean_ci(x) for x in series])
-                ax.plot(frames, stats[:, 0], label=name)
-                ax.fill_between(frames, stats[:, 1], stats[:, 2], alpha=0.2)
-        axes[0].set_ylabel("greedy success")
-        axes[1].set_ylabel("training-episode success")
-        for ax in axes:
-            ax.set_xlabel("robot-steps per learner")
-            ax.set_ylim(-0.02, 1.02)
-            ax.legend(fontsize=8)
-        fig.suptitle(f"Office corridor, room north {args.room}, sensor noise x{noise:g}: {L} learners per method "
-                     f"(mean, 95 % bootstrap band)", fontsize=9)
-        fig.tight_layout()
         path = os.path.join(args.out, tag + "_curves.png")
-        fig.savefig(path, dpi=90)
-        plt.close(fig)
+        draw_curves(path, out, f"Office corridor, room north {args.room}, sensor noise x{noise:g}")
         written.append(path)
         # trajectories of the default QiRL learner with the median final greedy success
         name = args.methods[0]
