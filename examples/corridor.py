@@ -13,6 +13,9 @@ robot-steps per learner. At ``--checkpoints`` points the greedy policy of every 
 most probable action; Q-learning: argmax Q) is evaluated on ``--eval-episodes`` fresh episodes
 (first episode of one robot each, own env seed; ``--final-episodes`` at the last): success (in the room), collision, timeout.
 ``--noise`` scales both sensors' noise (sigma_abs, sigma_rel, dropout) by the given factors.
+``--train-starts corridor`` starts the training episodes anywhere along the corridor (exploring
+starts, not the paper's protocol; evaluation stays at the paper's start). ``--merge A.json B.json``
+only redraws one curves figure from runs at the same frames (e.g. one process per method).
 
 Writes, under ``--out`` (default ``outputs/corridor``), per noise factor f: ``corridor_room{r}_noise{f}.json``
 (every number), ``..._curves.png`` (greedy success and training success vs robot-steps per learner,
@@ -229,6 +232,8 @@ def main():
                 eval_s += time.perf_counter() - t1
                 curve.append({k: v.tolist() for k, v in ev.items()})
             wall = time.perf_counter() - t0
+            if bool(runner.state["finished"].any()):  # a learner that used up its episode records stopped learning
+                raise RuntimeError(f"{name}: a learner ran out of episode records; raise the record count")
             final = curve[-1]
             succ = mean_ci(final["success"])
             pooled = proportion_ci(int(round(sum(final["success"]) * args.final_episodes)), L * args.final_episodes)
