@@ -577,30 +577,37 @@ int64_t qirl_native_max_actions(void) { return MAX_ACTIONS; }
 
 int64_t qirl_native_job_size(void) { return (int64_t)sizeof(Job); }
 
-#define JOB_NAME(type, name) "," #name
-#define JOB_NAME_ARRAY(type, name, n) "," #name
-static const char job_field_names[] = JOB_FIELDS(JOB_NAME, JOB_NAME_ARRAY);
-#define JOB_OFFSET(type, name) (int64_t)offsetof(Job, name),
-#define JOB_OFFSET_ARRAY(type, name, n) (int64_t)offsetof(Job, name),
-static const int64_t job_field_offsets[] = {JOB_FIELDS(JOB_OFFSET, JOB_OFFSET_ARRAY)};
-#define JOB_SIZE(type, name) (int64_t)sizeof(((Job *)0)->name),
-#define JOB_SIZE_ARRAY(type, name, n) (int64_t)sizeof(((Job *)0)->name),
-static const int64_t job_field_sizes[] = {JOB_FIELDS(JOB_SIZE, JOB_SIZE_ARRAY)};
-#define JOB_NUM_FIELDS ((int64_t)(sizeof(job_field_offsets) / sizeof(job_field_offsets[0])))
+/* The layout of a struct declared by an X-macro field list (Job here, NavJob in nav_kernel.c), for
+   the ctypes check: PREFIX_field_names() (comma-separated, in order), and PREFIX_offsets /
+   PREFIX_field_sizes(out, n) (offsetof / sizeof of every field into out[0 .. min(n, count)),
+   returning the count). LAYOUT_T names the struct where DEFINE_LAYOUT is expanded. */
+#define LAYOUT_NAME(type, name) "," #name
+#define LAYOUT_NAME_ARRAY(type, name, n) "," #name
+#define LAYOUT_OFFSET(type, name) (int64_t)offsetof(LAYOUT_T, name),
+#define LAYOUT_OFFSET_ARRAY(type, name, n) (int64_t)offsetof(LAYOUT_T, name),
+#define LAYOUT_SIZE(type, name) (int64_t)sizeof(((LAYOUT_T *)0)->name),
+#define LAYOUT_SIZE_ARRAY(type, name, n) (int64_t)sizeof(((LAYOUT_T *)0)->name),
 
-/* Job's field names in order, comma-separated */
-const char *qirl_native_job_field_names(void) { return job_field_names + 1; }
-
-/* offsetof / sizeof of every field of Job into out[0 .. min(n, count)); returns the count */
-int64_t qirl_native_job_offsets(int64_t *out, int64_t n) {
-    for (int64_t i = 0; i < n && i < JOB_NUM_FIELDS; i++) out[i] = job_field_offsets[i];
-    return JOB_NUM_FIELDS;
+static int64_t copy_layout(const int64_t *values, int64_t count, int64_t *out, int64_t n) {
+    for (int64_t i = 0; i < n && i < count; i++) out[i] = values[i];
+    return count;
 }
 
-int64_t qirl_native_job_field_sizes(int64_t *out, int64_t n) {
-    for (int64_t i = 0; i < n && i < JOB_NUM_FIELDS; i++) out[i] = job_field_sizes[i];
-    return JOB_NUM_FIELDS;
-}
+#define DEFINE_LAYOUT(prefix, FIELDS)                                                                       \
+    static const char prefix##_names_[] = FIELDS(LAYOUT_NAME, LAYOUT_NAME_ARRAY);                           \
+    static const int64_t prefix##_offsets_[] = {FIELDS(LAYOUT_OFFSET, LAYOUT_OFFSET_ARRAY)};                \
+    static const int64_t prefix##_sizes_[] = {FIELDS(LAYOUT_SIZE, LAYOUT_SIZE_ARRAY)};                      \
+    const char *prefix##_field_names(void) { return prefix##_names_ + 1; }                                 \
+    int64_t prefix##_offsets(int64_t *out, int64_t n) {                                                    \
+        return copy_layout(prefix##_offsets_, (int64_t)(sizeof(prefix##_offsets_) / sizeof(int64_t)), out, n); \
+    }                                                                                                       \
+    int64_t prefix##_field_sizes(int64_t *out, int64_t n) {                                                \
+        return copy_layout(prefix##_sizes_, (int64_t)(sizeof(prefix##_sizes_) / sizeof(int64_t)), out, n);     \
+    }
+
+#define LAYOUT_T Job
+DEFINE_LAYOUT(qirl_native_job, JOB_FIELDS)
+#undef LAYOUT_T
 
 #define ERROR_TEXT(code, name, text) case code: return text;
 /* the text of an ERR_ code ("" for 0, "unknown error" otherwise) */

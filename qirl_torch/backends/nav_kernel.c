@@ -423,23 +423,6 @@ void qirl_nav_reset(const NavJob *nv, int64_t lo, int64_t hi) {
 
 int64_t qirl_nav_job_size(void) { return (int64_t)sizeof(NavJob); }
 
-static const char nav_field_names[] = NAV_FIELDS(JOB_NAME, JOB_NAME_ARRAY);
-#define NAV_OFFSET(type, name) (int64_t)offsetof(NavJob, name),
-#define NAV_OFFSET_ARRAY(type, name, n) (int64_t)offsetof(NavJob, name),
-static const int64_t nav_field_offsets[] = {NAV_FIELDS(NAV_OFFSET, NAV_OFFSET_ARRAY)};
-#define NAV_SIZE(type, name) (int64_t)sizeof(((NavJob *)0)->name),
-#define NAV_SIZE_ARRAY(type, name, n) (int64_t)sizeof(((NavJob *)0)->name),
-static const int64_t nav_field_sizes[] = {NAV_FIELDS(NAV_SIZE, NAV_SIZE_ARRAY)};
-#define NAV_NUM_FIELDS ((int64_t)(sizeof(nav_field_offsets) / sizeof(nav_field_offsets[0])))
-
-const char *qirl_nav_job_field_names(void) { return nav_field_names + 1; }
-
-int64_t qirl_nav_job_offsets(int64_t *out, int64_t n) {
-    for (int64_t i = 0; i < n && i < NAV_NUM_FIELDS; i++) out[i] = nav_field_offsets[i];
-    return NAV_NUM_FIELDS;
-}
-
-int64_t qirl_nav_job_field_sizes(int64_t *out, int64_t n) {
-    for (int64_t i = 0; i < n && i < NAV_NUM_FIELDS; i++) out[i] = nav_field_sizes[i];
-    return NAV_NUM_FIELDS;
-}
+#define LAYOUT_T NavJob
+DEFINE_LAYOUT(qirl_nav_job, NAV_FIELDS)
+#undef LAYOUT_T
