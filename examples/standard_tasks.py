@@ -177,7 +177,7 @@ def markdown_tables(results: dict) -> str:
             cells = [f"**{p:.2f}**" if p == best else f"{p:.2f}" for p in per_eta]
             out.append(f"| {m} | {_cell(get[('all', 'optimal')])} | {_cell(get[('all', 'close')])} | "
                        f"{_cell(get[('all', 'value/|V*|')])} | " + " | ".join(cells)
-                       + f" | {res['runs'][m]['seconds']:.0f} |" if "runs" in res else " |")
+                       + f" | {res['runs'][m]['seconds']:.0f} |")
         out.append("")
     return "\n".join(out)
 

@@ -90,33 +90,33 @@ def _iqm_along(*samples, axis=-1):
     return trim_mean(np.concatenate(samples, axis=axis), 0.25, axis=axis)
 
 
-def iqm_ci(samples, confidence: float = 0.95, n_resamples: int = 2000, seed: int = 0) -> tuple[float, float, float]:
-    """IQM and its percentile-bootstrap CI. ``samples``: one 1-D array, or a list of arrays, one
-    per task (stratified: each task's runs are resampled separately, then pooled)."""
+def _percentile_ci(groups: list, statistic, point: float, confidence: float, n_resamples: int,
+                   seed: int) -> tuple[float, float, float]:
+    """(point, low, high): scipy's percentile bootstrap of ``statistic`` over ``groups`` (each
+    resampled separately); the point itself where the pooled sample has no spread."""
     from scipy.stats import bootstrap
 
-    groups = [np.asarray(samples, dtype=np.float64).ravel()] if np.ndim(samples[0]) == 0 else \
-        [np.asarray(s, dtype=np.float64).ravel() for s in samples]
     pooled = np.concatenate(groups)
-    point = iqm(pooled)
     if pooled.size < 2 or np.all(pooled == pooled[0]):
         return point, point, point
-    res = bootstrap(tuple(groups), _iqm_along, vectorized=True, n_resamples=n_resamples,
+    res = bootstrap(tuple(groups), statistic, vectorized=True, n_resamples=n_resamples,
                     confidence_level=confidence, method="percentile", random_state=np.random.default_rng(seed))
     return point, float(res.confidence_interval.low), float(res.confidence_interval.high)
 
 
+def iqm_ci(samples, confidence: float = 0.95, n_resamples: int = 2000, seed: int = 0) -> tuple[float, float, float]:
+    """IQM and its percentile-bootstrap CI. ``samples``: one 1-D array, or a list of arrays, one
+    per task (stratified: each task's runs are resampled separately, then pooled)."""
+    groups = [np.asarray(samples, dtype=np.float64).ravel()] if np.ndim(samples[0]) == 0 else \
+        [np.asarray(s, dtype=np.float64).ravel() for s in samples]
+    return _percentile_ci(groups, _iqm_along, iqm(np.concatenate(groups)), confidence, n_resamples, seed)
+
+
 def mean_ci(samples, confidence: float = 0.95, n_resamples: int = 2000, seed: int = 0) -> tuple[float, float, float]:
     """Mean of a 1-D sample and its percentile-bootstrap CI (scipy.stats.bootstrap)."""
-    from scipy.stats import bootstrap
-
     x = np.asarray(samples, dtype=np.float64).ravel()
     point = float(x.mean()) if x.size else float("nan")
-    if x.size < 2 or np.all(x == x[0]):
-        return point, point, point
-    res = bootstrap((x,), np.mean, vectorized=True, n_resamples=n_resamples, confidence_level=confidence,
-                    method="percentile", random_state=np.random.default_rng(seed))
-    return point, float(res.confidence_interval.low), float(res.confidence_interval.high)
+    return _percentile_ci([x], np.mean, point, confidence, n_resamples, seed)
 
 
 def proportion_ci(successes: int, total: int, confidence: float = 0.95) -> tuple[float, float, float]:
