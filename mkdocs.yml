@@ -1,0 +1,105 @@
+# The qirl-torch docs site: `pip install -e ".[docs]" && mkdocs serve` (or `mkdocs build --strict`,
+# as CI does in tests/test_docs_site.py; output in site/, which git ignores).
+site_name: qirl-torch
+site_description: Quantum-inspired reinforcement learning (Dong et al. 2012) in PyTorch
+docs_dir: docs
+site_dir: site
+strict: true
+
+theme:
+  name: material
+  features:
+    - navigation.sections
+    - navigation.top
+    - content.code.copy
+    - search.highlight
+  palette:
+    - scheme: default
+      toggle:
+        icon: material/brightness-7
+        name: dark mode
+    - scheme: slate
+      toggle:
+        icon: material/brightness-4
+        name: light mode
+
+markdown_extensions:
+  - admonition
+  - attr_list
+  - footnotes
+  - tables
+  - toc:
+      permalink: true
+  - pymdownx.superfences
+  - pymdownx.highlight
+  - pymdownx.inlinehilite
+  - pymdownx.details
+
+# Every link between pages and to images must resolve (warnings are errors under --strict);
+# these are mkdocs' defaults, written out so that a relaxed default elsewhere cannot hide one.
+validation:
+  omitted_files: warn
+  absolute_links: warn
+  unrecognized_links: warn
+  anchors: warn
+
+plugins:
+  - search
+  - mkdocstrings:
+      default_handler: python
+      handlers:
+        python:
+          options:
+            docstring_style: google
+            docstring_options:
+              # The docstrings give types in the signature, not again in the text.
+              warn_missing_types: false
+              # "phi1, phi2: ..." documents two parameters in one entry, a convention of this
+              # code that griffe does not know; tests/test_docs_site.py checks instead that every
+              # name in such an entry is a parameter of the signature.
+              warn_unknown_params: false
+              # Returns sections are prose (often a tuple described in one sentence), not
+              # "name: description" items.
+              returns_multiple_items: false
+              returns_named_value: false
+            show_source: false
+            show_root_heading: true
+            show_root_full_path: true
+            show_signature_annotations: true
+            separate_signature: true
+            members_order: source
+            filters: ["!^_"]
+            merge_init_into_class: true
+            show_if_no_docstring: false
+            heading_level: 2
+
+nav:
+  - Home: index.md
+  - The algorithm:
+      - The QiRL algorithm: algorithm.md
+      - Phase matching: phase-matching.md
+      - The 58-state graph: markov58-graph.md
+  - Results:
+      - The 58-state chain (Figs. 3-4): results-markov58.md
+      - Robustness study: results-robustness.md
+      - Standard tabular tasks: results-standard-tasks.md
+      - Grid-world navigation (Figs. 6-7): results-navigation.md
+      - Office corridor (Fig. 9): results-navigation-corridor.md
+  - Guides:
+      - TorchRL: torchrl.md
+      - Environments: envs.md
+      - Neural QiRL: neural.md
+      - Benchmarks: benchmarks.md
+      - Validation: validation.md
+      - Native kernel cache: native-cache.md
+  - API reference:
+      - qirl_torch: api/qirl_torch.md
+      - Configurations: api/configs.md
+      - Learner: api/learner.md
+      - Judged-action QiRL: api/judged.md
+      - Phase matching: api/phase_matching.md
+      - Operator: api/operator.md
+      - Evaluation: api/evaluation.md
+      - TorchRL modules: api/torchrl.md
+      - Neural: api/neural.md
+      - qirl_envs: api/qirl_envs.md
