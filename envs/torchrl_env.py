@@ -16,15 +16,21 @@ Keys (batch size ``[B]``):
   (``max_episode_steps`` reached without terminating) and ``"done"`` (either), bool ``[B, 1]``.
   Truncation never sets ``terminated``, so TD targets bootstrap through it.
 
-The action spec's mask follows the current state (``Categorical.update_mask``), so
-``env.rand_action`` samples valid actions only. A learner whose episode terminated waits for a
-reset: stepping it raises (``episode_terminated``). In a terminal state it has no valid action
-(its row of the *spec* mask then allows every action so that sampling the whole batch still
-works, while its ``"action_mask"`` observation is all False); after a terminating transition into
-a non-terminal state (transition form) ``"action_mask"`` shows that state's actions. Policies must read ``"action_mask"``: ``torchrl.envs.utils.RandomPolicy``
-clones the action spec when built and so never sees the mask updates; use
-:class:`MaskedRandomPolicy` for uniform random actions in a Collector. Stochastic transitions draw their uniforms from an env-local
-``torch.Generator`` (seeded by ``seed`` / ``set_seed``).
+The action spec's mask follows the current state, so ``env.rand_action``, ``env.rollout(n)``
+without a policy and ``torchrl.envs.utils.RandomPolicy(env.action_spec)`` sample valid actions
+only, also through a ``TransformedEnv`` (``StepCounter``, ``RewardSum``, ``ActionMask``, ...): the
+spec is a :class:`StateMaskCategorical` (:class:`StateMaskOneHot` for one-hot actions), whose
+clones share one mask tensor and whose ``update_mask`` writes into it in place. TorchRL's
+transformed envs, policies and collectors hold clones of the base env's action spec; with a stock
+``Categorical`` they would keep the mask of the moment they were built (docs/torchrl.md,
+"Transforms and the action mask"). A learner whose episode terminated waits for a reset: stepping
+it raises (``episode_terminated``). In a terminal state it has no valid action (its row of the
+*spec* mask then allows every action so that sampling the whole batch still works, while its
+``"action_mask"`` observation is all False); after a terminating transition into a non-terminal
+state (transition form) ``"action_mask"`` shows that state's actions. Learned policies should read
+``"action_mask"``; :class:`MaskedRandomPolicy` draws uniform valid actions from it with its own
+generator. Stochastic transitions draw their uniforms from an env-local ``torch.Generator``
+(seeded by ``seed`` / ``set_seed``).
 """
 
 from __future__ import annotations
@@ -37,6 +43,48 @@ from torchrl.envs import EnvBase
 from .tabular import TabularMDP, step, validate_mdp
 
 _ENCODINGS = ("index", "one_hot")
+
+
+def _no_empty_rows(mask: torch.Tensor) -> torch.Tensor:
+    """Rows without a valid action (terminal states) allow every action, so a batch can be sampled."""
+    return torch.where(mask.any(-1, keepdim=True), mask, True)
+
+
+class _SharedMask:
+    """Mixin for TorchRL's discrete specs: clones share the mask; ``update_mask`` writes in place.
+
+    ``TransformedEnv``, ``RandomPolicy`` and the collectors work on *clones* of the env's action
+    spec. Sharing the mask tensor between the clones keeps every one of them at the current
+    state's valid actions, whichever object (the env, or TorchRL's ``ActionMask`` transform on a
+    clone) calls ``update_mask``. A spec rebuilt with another shape or device (``expand``,
+    ``to("cuda")``, a ``ParallelEnv``) gets its own copy of the mask and no longer follows.
+    """
+
+    def clone(self):
+        out = super().clone()
+        if getattr(self, "mask", None) is not None:
+            out.mask = self.mask
+        return out
+
+    def update_mask(self, mask):
+        if mask is not None and getattr(self, "mask", None) is not None:
+            new = _no_empty_rows(torch.as_tensor(mask, dtype=torch.bool, device=self.device))
+            try:
+                self.mask.copy_(new.expand_as(self.mask))
+                return
+            except RuntimeError:  # another shape, or a mask that is an expanded view
+                pass
+        super().update_mask(mask)
+
+
+class StateMaskCategorical(_SharedMask, Categorical):
+    """``Categorical`` action spec of :class:`TabularEnv`: its mask (A(s) of the current states) is
+    shared with its clones and updated in place (see :class:`_SharedMask`)."""
+
+
+class StateMaskOneHot(_SharedMask, OneHot):
+    """``OneHot`` action spec of :class:`TabularEnv`, mask shared as in :class:`StateMaskCategorical`."""
+
 
 
 class TabularEnv(EnvBase):
@@ -113,10 +161,11 @@ class TabularEnv(EnvBase):
             shape=(B,),
             device=dev,
         )
+        mask = torch.ones(B, A, dtype=torch.bool, device=dev)  # a full tensor: updated in place
         if self.action_encoding == "index":
-            self.action_spec = Categorical(A, shape=(B,), dtype=torch.int64, device=dev)
+            self.action_spec = StateMaskCategorical(A, shape=(B,), dtype=torch.int64, device=dev, mask=mask)
         else:
-            self.action_spec = OneHot(A, shape=(B, A), dtype=torch.int64, device=dev)
+            self.action_spec = StateMaskOneHot(A, shape=(B, A), dtype=torch.int64, device=dev, mask=mask)
         self.reward_spec = Unbounded(shape=(B, 1), dtype=self.mdp.reward.dtype, device=dev)
         flag = dict(shape=(B, 1), dtype=torch.bool, device=dev)
         self.done_spec = Composite(
@@ -126,9 +175,7 @@ class TabularEnv(EnvBase):
 
     def _update_action_mask(self) -> None:
         """Point the action spec's mask at A(state) (all actions for learners in terminal states)."""
-        mask = self.mdp.action_mask[self.state]
-        mask = torch.where(mask.any(-1, keepdim=True), mask, True)
-        self.input_spec["full_action_spec", "action"].update_mask(mask)
+        self.input_spec["full_action_spec", "action"].update_mask(self.mdp.action_mask[self.state])
 
     # -- EnvBase API ------------------------------------------------------------------------------
 

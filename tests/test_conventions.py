@@ -1,0 +1,97 @@
+"""TorchRL and Gymnasium conventions (issue 15): transforms on TabularEnv, the policy's exploration
+default, TabularUpdate's loss entries, loggers through TorchRL's, Gymnasium seeding and time
+limits, checkpoint read errors, ``__version__``."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from qirl_envs import load_markov58
+
+torchrl = pytest.importorskip("torchrl")
+from torchrl.envs import ActionMask, Compose, RewardSum, StepCounter, TransformedEnv  # noqa: E402
+from torchrl.envs.utils import RandomPolicy, check_env_specs  # noqa: E402
+
+from qirl_envs.torchrl_env import StateMaskCategorical, StateMaskOneHot, TabularEnv  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def chain():
+    return load_markov58()
+
+
+# -- 1. transforms on TabularEnv ------------------------------------------------------------------
+
+TRANSFORMS = {
+    "StepCounter": lambda: [StepCounter(20)],
+    "RewardSum": lambda: [RewardSum()],
+    "ActionMask": lambda: [ActionMask()],
+    "ActionMask+StepCounter": lambda: [ActionMask(), StepCounter(20)],
+    "StepCounter+ActionMask": lambda: [StepCounter(20), ActionMask()],
+    "RewardSum+ActionMask+StepCounter": lambda: [RewardSum(), ActionMask(), StepCounter(20)],
+    "StepCounter+RewardSum": lambda: [StepCounter(20), RewardSum()],
+}
+
+
+def _env(chain, transforms, action_encoding="index", B=8):
+    base = TabularEnv(chain, batch_size=B, start_states=torch.arange(B) * 3, action_encoding=action_encoding, seed=1)
+    return TransformedEnv(base, Compose(*transforms))
+
+
+def test_the_issue_snippet_runs(chain):
+    td = TransformedEnv(TabularEnv(chain), StepCounter(50)).rollout(3)
+    assert td.shape == (1, 3)
+
+
+@pytest.mark.parametrize("action_encoding", ["index", "one_hot"])
+@pytest.mark.parametrize("name", list(TRANSFORMS))
+def test_rollout_through_transforms_takes_valid_actions(chain, name, action_encoding):
+    torch.manual_seed(0)
+    env = _env(chain, TRANSFORMS[name](), action_encoding)
+    check_env_specs(env)
+    td = env.rollout(300, break_when_any_done=False)  # many episodes, with partial resets
+    action = td["action"] if action_encoding == "index" else td["action"].argmax(-1)
+    assert chain.action_mask[td["observation"], action].all()
+    assert td["next", "terminated"].any()
+    if "StepCounter" in name:
+        assert int(td["next", "step_count"].max()) == 20
+        assert td["next", "truncated"].any()
+        assert (td["next", "step_count"][td["next", "truncated"]] == 20).all()
+    if "RewardSum" in name:
+        assert "episode_reward" in td["next"].keys()
+
+
+def test_action_spec_clones_follow_the_state(chain):
+    env = TabularEnv(chain, batch_size=4, start_states=torch.tensor([0, 3, 6, 9]))
+    assert isinstance(env.action_spec, StateMaskCategorical)
+    clone = env.action_spec.clone()
+    assert clone == env.action_spec
+    env.rand_step(env.reset())
+    assert torch.equal(clone.mask, env.action_spec.mask)
+    assert torch.equal(env.action_spec.mask, chain.action_mask[env.state])
+    assert isinstance(TabularEnv(chain, action_encoding="one_hot").action_spec, StateMaskOneHot)
+
+
+def test_terminal_rows_of_the_spec_mask_allow_every_action(chain):
+    env = TransformedEnv(TabularEnv(chain, batch_size=2, start_states=0), ActionMask())
+    spec = env.action_spec
+    spec.update_mask(torch.tensor([[False] * chain.num_actions, [True] + [False] * (chain.num_actions - 1)]))
+    assert spec.mask[0].all() and spec.mask[1].tolist() == [True] + [False] * (chain.num_actions - 1)
+    assert spec.rand().shape == (2,)
+
+
+def test_random_policy_and_collector_through_a_transform(chain):
+    from torchrl.collectors import Collector
+
+    env = _env(chain, [StepCounter(20), RewardSum()])
+    torch.manual_seed(0)
+    collector = Collector(env, RandomPolicy(env.action_spec), frames_per_batch=8 * 40, total_frames=8 * 80,
+                          auto_register_policy_transforms=False)
+    try:
+        batches = list(collector)
+    finally:
+        collector.shutdown()
+    assert len(batches) == 2
+    for b in batches:
+        assert chain.action_mask[b["observation"], b["action"]].all()
