@@ -4,6 +4,8 @@ corridor). Rasterisation is plain tensor work (no loop over robots or rays); ima
 ``uint8 [H, W, 3]`` with the top image row at the largest y (maps are stored with y up).
 
 Colours: free white, obstacles/walls black, robots blue, rays green, goal red, target room pink.
+Trajectory pictures (:func:`draw_trajectories`, :func:`save_trajectories_png`) carry a legend:
+path, start, end or outcome (reached the goal, collision, time limit; counted), goals, target room.
 """
 
 from __future__ import annotations
@@ -118,6 +120,145 @@ def render(core, state, rays: bool = True) -> np.ndarray:
     raise TypeError(f"core must be a GridWorld or Corridor, got {type(core).__name__}")
 
 
+#: The outcomes :func:`draw_trajectories` marks at a trajectory's last point, and their legend labels.
+OUTCOMES = {"goal": "reached the goal", "collision": "collision", "timeout": "time limit"}
+
+# (marker, colour, size) of each symbol; every marker has a black edge, to stand out on the map.
+_STYLE = {
+    "start": ("o", "tab:green", 7),
+    "goal_mark": ("*", "tab:red", 15),
+    "end": ("s", "tab:orange", 6),
+    "goal": ("D", "gold", 7),
+    "collision": ("X", "magenta", 10),
+    "timeout": ("s", "tab:orange", 6),
+}
+
+
+def _as_points(x) -> np.ndarray:
+    return np.asarray(x.detach().cpu() if isinstance(x, torch.Tensor) else x, dtype=np.float64)
+
+
+def _check_trajectories(trajectories, outcomes) -> tuple[list[np.ndarray], list[str | None]]:
+    if not isinstance(trajectories, (list, tuple)):
+        raise TypeError(f"trajectories must be a list of [T, 2] arrays, got {type(trajectories).__name__}")
+    trajs = [_as_points(t) for t in trajectories]
+    for i, t in enumerate(trajs):
+        if t.ndim != 2 or t.shape[1] != 2:
+            raise ValueError(f"trajectory {i} must have shape [T, 2], got {t.shape}")
+        if t.shape[0] == 0:
+            raise ValueError(f"trajectory {i} is empty (shape [0, 2]); it needs at least its start")
+    if outcomes is None:
+        return trajs, [None] * len(trajs)
+    if isinstance(outcomes, str) or len(outcomes) != len(trajs):
+        raise ValueError(f"outcomes must be a list with one entry per trajectory ({len(trajs)}), got {outcomes!r}")
+    outs = list(outcomes)
+    for i, o in enumerate(outs):
+        if o is not None and o not in OUTCOMES:
+            raise ValueError(f"outcome {i} is {o!r}; valid outcomes: {sorted(OUTCOMES)} or None (not known)")
+    return trajs, outs
+
+
+def _marker(ax, x, y, kind: str, label: str | None = None):
+    m, c, ms = _STYLE[kind]
+    return ax.plot(x, y, m, color=c, ms=ms, mec="black", mew=0.8, ls="", label=label, zorder=4)
+
+
+def draw_trajectories(
+    ax,
+    core,
+    trajectories,
+    goals=None,
+    outcomes=None,
+    title: str | None = None,
+    map_id: int = 0,
+    legend: str | bool = "below",
+) -> list:
+    """Draw the map and trajectories on a matplotlib ``ax``, with a legend; return the legend's handles.
+
+    Args:
+        ax: a matplotlib ``Axes``.
+        core: a :class:`GridWorld` (positions in cells) or a :class:`Corridor` (metres).
+        trajectories: a list of ``[T_i, 2]`` arrays/tensors of (x, y) positions, ``T_i >= 1``.
+        goals: optional ``[K, 2]`` goal positions, marked with red stars.
+        outcomes: optional, one per trajectory: ``"goal"``, ``"collision"``, ``"timeout"`` (see
+            :data:`OUTCOMES`) or ``None``; the last point is marked by the outcome, and the legend
+            counts each. Without outcomes the last point is marked as the end of the trajectory.
+        title: axes title.
+        map_id: which of the grid world's maps (ignored for the corridor).
+        legend: ``"below"`` (a key under the map, not hiding any path), ``"inside"`` (lower right),
+            or ``False`` (none drawn: for several panels sharing one ``fig.legend(handles=...)``).
+
+    Returns:
+        The legend's proxy artists (``handle.get_label()`` is the text), in order: path, start,
+        the end or outcome entries, the goals, and for the corridor the target room and its
+        centre.
+    """
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
+    trajs, outs = _check_trajectories(trajectories, outcomes)
+    if legend not in ("below", "inside", False):
+        raise ValueError(f"legend must be 'below', 'inside' or False, got {legend!r}")
+    if isinstance(core, GridWorld):
+        bg = render_grid(core, None, map_id=map_id)
+        extent = (0, core.width, 0, core.height)
+        offset = 0.5  # cell centres
+    elif isinstance(core, Corridor):
+        bg = render_corridor(core, None, rays=False)
+        extent = core.plan.bounds[0], core.plan.bounds[2], core.plan.bounds[1], core.plan.bounds[3]
+        offset = 0.0
+    else:
+        raise TypeError(f"core must be a GridWorld or Corridor, got {type(core).__name__}")
+    ax.imshow(bg, extent=extent, origin="upper", interpolation="nearest")
+    handles: list = []
+
+    def key(kind: str, label: str):
+        m, c, ms = _STYLE[kind]
+        handles.append(Line2D([], [], marker=m, color=c, ms=ms, mec="black", mew=0.8, ls="", label=label))
+
+    for t in trajs:
+        ax.plot(t[:, 0] + offset, t[:, 1] + offset, "-", color="tab:blue", lw=1.5, alpha=0.85, zorder=3)
+    if trajs:
+        handles.append(Line2D([], [], color="tab:blue", lw=1.5, label="path"))
+        s = np.stack([t[0] for t in trajs]) + offset
+        _marker(ax, s[:, 0], s[:, 1], "start")
+        key("start", "start")
+        ends = np.stack([t[-1] for t in trajs]) + offset
+        if all(o is None for o in outs):
+            _marker(ax, ends[:, 0], ends[:, 1], "end")
+            key("end", "end of the trajectory")
+        else:
+            known = np.array([o is not None for o in outs])
+            if not known.all():
+                _marker(ax, ends[~known, 0], ends[~known, 1], "end")
+                key("end", f"end, outcome not known ({int((~known).sum())})")
+            for o, label in OUTCOMES.items():
+                sel = np.array([x == o for x in outs])
+                if sel.any():
+                    _marker(ax, ends[sel, 0], ends[sel, 1], o)
+                key(o, f"{label} ({int(sel.sum())})")
+    if goals is not None:
+        g = _as_points(goals).reshape(-1, 2) + offset
+        _marker(ax, g[:, 0], g[:, 1], "goal_mark")
+        key("goal_mark", "goal")
+    if isinstance(core, Corridor):
+        handles.append(Patch(facecolor=np.array(PINK) / 255, edgecolor="black", lw=0.5, label="target room"))
+        handles.append(Line2D([], [], marker="o", color=np.array(RED) / 255, ms=5, ls="", label="room centre (odometry goal)"))
+    ax.set_xlim(extent[0], extent[1])
+    ax.set_ylim(extent[2], extent[3])
+    ax.set_aspect("equal")
+    if title:
+        ax.set_title(title, fontsize=11)
+    ax.set_xticks([])
+    ax.set_yticks([])
+    if legend == "below":
+        ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.01), ncol=min(len(handles), 4),
+                  fontsize=10, frameon=False, handletextpad=0.4, columnspacing=1.2)
+    elif legend == "inside":
+        ax.legend(handles=handles, loc="lower right", fontsize=9, framealpha=0.9)
+    return handles
+
+
 def save_trajectories_png(
     path: str | os.PathLike,
     core,
@@ -125,50 +266,38 @@ def save_trajectories_png(
     goals=None,
     title: str | None = None,
     map_id: int = 0,
-) -> None:
-    """Draw trajectories on the map and save a PNG (Fig. 7 / Fig. 9 analogue).
+    *,
+    outcomes=None,
+    width: float = 10.0,
+    dpi: int = 100,
+) -> list[str]:
+    """Draw trajectories on the map, with a legend, and save a PNG (Fig. 7 / Fig. 9 analogue).
 
     ``trajectories``: a list of ``[T_i, 2]`` arrays/tensors of (x, y) positions (cells for the grid
     world, metres for the corridor). ``goals``: optional ``[K, 2]`` positions marked with stars
-    (the corridor's target room is always shaded).
+    (the corridor's target room is always shaded). ``outcomes``: optional, one per trajectory
+    (``"goal"``, ``"collision"``, ``"timeout"`` or ``None``), marked at its last point and counted
+    in the legend. ``width``: the figure's width in inches (the height follows the map's aspect).
+    Returns the legend's labels (the entries of :func:`draw_trajectories`).
     """
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    if not isinstance(trajectories, (list, tuple)):
-        raise TypeError(f"trajectories must be a list of [T, 2] arrays, got {type(trajectories).__name__}")
-    trajs = [np.asarray(t.cpu() if isinstance(t, torch.Tensor) else t, dtype=np.float64) for t in trajectories]
-    for i, t in enumerate(trajs):
-        if t.ndim != 2 or t.shape[1] != 2:
-            raise ValueError(f"trajectory {i} must have shape [T, 2], got {t.shape}")
     if isinstance(core, GridWorld):
-        bg = render_grid(core, None, map_id=map_id)
-        extent = (0, core.width, 0, core.height)
-        fig, ax = plt.subplots(figsize=(core.width / 100, core.height / 100 + 0.4), dpi=100)
-        offset = 0.5
+        aspect = core.height / core.width
     elif isinstance(core, Corridor):
-        bg = render_corridor(core, None)
-        extent = core.plan.bounds[0], core.plan.bounds[2], core.plan.bounds[1], core.plan.bounds[3]
-        fig, ax = plt.subplots(figsize=(10, 10 * (extent[3] - extent[2]) / (extent[1] - extent[0]) + 0.5), dpi=100)
-        offset = 0.0
+        x0, y0, x1, y1 = core.plan.bounds
+        aspect = (y1 - y0) / (x1 - x0)
     else:
         raise TypeError(f"core must be a GridWorld or Corridor, got {type(core).__name__}")
-    ax.imshow(bg, extent=extent, origin="upper", interpolation="nearest")
-    for t in trajs:
-        ax.plot(t[:, 0] + offset, t[:, 1] + offset, "-", color="tab:blue", lw=1.2)
-        ax.plot(t[0, 0] + offset, t[0, 1] + offset, "o", color="tab:green", ms=5)
-        ax.plot(t[-1, 0] + offset, t[-1, 1] + offset, "s", color="tab:orange", ms=4)
-    if goals is not None:
-        g = np.asarray(goals.cpu() if isinstance(goals, torch.Tensor) else goals, dtype=np.float64).reshape(-1, 2)
-        ax.plot(g[:, 0] + offset, g[:, 1] + offset, "*", color="tab:red", ms=12)
-    ax.set_xlim(extent[0], extent[1])
-    ax.set_ylim(extent[2], extent[3])
-    if title:
-        ax.set_title(title, fontsize=9)
-    ax.set_xticks([])
-    ax.set_yticks([])
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
+    _check_trajectories(trajectories, outcomes)  # before a figure is opened
+    fig, ax = plt.subplots(figsize=(width, width * aspect + 1.2), dpi=dpi)
+    try:
+        handles = draw_trajectories(ax, core, trajectories, goals=goals, outcomes=outcomes, title=title, map_id=map_id)
+        fig.tight_layout()
+        fig.savefig(path, bbox_inches="tight", pad_inches=0.1)
+    finally:
+        plt.close(fig)
+    return [h.get_label() for h in handles]
