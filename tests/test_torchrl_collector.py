@@ -240,7 +240,8 @@ def test_checkpoint_errors_keep_previous(tmp_path):
         load_checkpoint(path, mods)
     load_checkpoint(path + ".prev", mods)  # the previous one is intact
     assert int(policy.counter) == 0
-    assert not torch.equal(tables.core_tables()["amplitudes"], before["amplitudes"])
+    # the paper's rule may leave the amplitudes of 3 steps alone (L = 0); V always moves
+    assert any(not torch.equal(v, before[k]) for k, v in tables.core_tables().items())
     # a different table shape: ValueError, nothing changed
     other = LearnerTables(QiRL(), mdp.action_mask, num_learners=B - 1)
     snapshot = other.core_tables()["values"].clone()

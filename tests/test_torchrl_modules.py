@@ -5,6 +5,7 @@ import math
 import pytest
 import torch
 from tensordict import TensorDict
+from tensordict.nn import InteractionType
 from torchrl.data import Bounded, Categorical, OneHot
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
@@ -172,16 +173,18 @@ def test_policy_sampling_frequencies_and_reproducibility():
     pol = TabularPolicy(t, _hp(1, seed=[7]))
     td = TensorDict({"observation": torch.tensor([2])}, [1])
     n = 1500
-    actions = torch.stack([pol(td.clone())["action"][0] for _ in range(n)])
+    with set_exploration_type(ExplorationType.RANDOM):  # what a collector sets
+        actions = torch.stack([pol(td.clone())["action"][0] for _ in range(n)])
     p = probabilities(t.core_tables()["amplitudes"][0, 2]).double()
     freq = torch.bincount(actions, minlength=4).double() / n
     # 5 standard errors of a binomial proportion
     assert bool(((freq - p).abs() <= 5 * (p * (1 - p) / n).sqrt() + 1e-9).all()), (freq, p)
-    pol2 = TabularPolicy(t, _hp(1, seed=[7]))
+    pol2 = TabularPolicy(t, _hp(1, seed=[7]), default_interaction_type=InteractionType.RANDOM)
     again = torch.stack([pol2(td.clone())["action"][0] for _ in range(50)])
     assert torch.equal(again, actions[:50])
     pol3 = TabularPolicy(t, _hp(1, seed=[8]))
-    other = torch.stack([pol3(td.clone())["action"][0] for _ in range(50)])
+    with set_exploration_type(ExplorationType.RANDOM):
+        other = torch.stack([pol3(td.clone())["action"][0] for _ in range(50)])
     assert not torch.equal(other, actions[:50])
 
 
@@ -200,8 +203,13 @@ def test_deterministic_mode_takes_most_probable_lowest_index_and_one_hot():
     amp[2] = torch.tensor([0.6, 0.8, 0.0], dtype=amp.dtype)
     with set_exploration_type(ExplorationType.DETERMINISTIC):
         assert pol(td.clone())["action"].argmax(-1).tolist() == [0, 0, 1, 0]
-    # the default interaction type samples, also outside a collector: not always the argmax
-    draws = torch.stack([pol(td.clone())["action"].argmax(-1)[2] for _ in range(60)])
+    # TorchRL's default outside a collector is deterministic (as ProbabilisticActor's) ...
+    assert pol.default_interaction_type == InteractionType.DETERMINISTIC
+    assert pol(td.clone())["action"].argmax(-1).tolist() == [0, 0, 1, 0]
+    assert int(pol.counter) == 0  # no random draw spent
+    # ... and RANDOM (what collectors set) samples: not always the argmax
+    with set_exploration_type(ExplorationType.RANDOM):
+        draws = torch.stack([pol(td.clone())["action"].argmax(-1)[2] for _ in range(60)])
     assert set(draws.tolist()) == {0, 1}
 
 
@@ -216,7 +224,8 @@ def test_policy_for_baselines_matches_core_act():
         pol = TabularPolicy(t, hp)
         assert pol.out_keys == ["action", "probs", "action_log_prob"]
         obs = torch.tensor([0, 2, 2, 5])
-        out = pol(TensorDict({"observation": obs}, [L]))
+        with set_exploration_type(ExplorationType.RANDOM):
+            out = pol(TensorDict({"observation": obs}, [L]))
         from qirl_torch import rng
         keys = {s: rng.stream_key(hp.seed, s) for s in (rng.STREAM_EXPLORE, rng.STREAM_EXPLORE_ACTION)}
         expect = algo.act(t.core_tables(), hp, obs, lambda s: rng.uniform(keys[s], 0))

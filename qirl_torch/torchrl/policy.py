@@ -11,10 +11,13 @@ Per call, for the observation ``s`` of every batch entry:
   probabilities for the baselines, real ``[*batch, A]``;
 * ``amplitudes`` = |qa(s)> (QiRL only), complex ``[*batch, A]``; it is written to the TensorDict,
   never into an env spec (TorchRL specs cannot hold complex values);
-* ``action``: under ``ExplorationType.RANDOM`` (the default, and what collectors set) the core's
-  ``algorithm.act`` draws it from uniforms ``rng.uniform(stream_key(seed_b, stream), counter)``;
-  under any other exploration type (``DETERMINISTIC``, ``MODE``, ...) the most probable action,
-  ties to the lowest index (never a multi-hot vector). Written as an index or one-hot as the
+* ``action``: under ``ExplorationType.RANDOM`` (what TorchRL's collectors set, or
+  ``with set_exploration_type(ExplorationType.RANDOM)``) the core's ``algorithm.act`` draws it
+  from uniforms ``rng.uniform(stream_key(seed_b, stream), counter)``; otherwise, as for TorchRL's
+  ``ProbabilisticActor`` (``default_interaction_type=DETERMINISTIC``), the most probable action,
+  ties to the lowest index (never a multi-hot vector): ``env.rollout(n, policy)`` outside a
+  collector is the greedy policy unless run under ``RANDOM`` or the policy is built with
+  ``default_interaction_type=InteractionType.RANDOM``. Written as an index or one-hot as the
   action spec says;
 * ``action_log_prob`` = log pi(action | s) when ``return_log_prob``.
 
@@ -79,12 +82,14 @@ class TabularPolicy(TensorDictModuleBase):
         in_keys: ``[observation_key]``. out_keys: ``[action, probs, amplitudes]`` (amplitudes only
             for QiRL). log_prob_key: where log pi(action | s) goes.
         check_observations: validate observations (range, one-hot) on every call (a host sync).
+        default_interaction_type: the mode outside any ``set_exploration_type`` context:
+            ``DETERMINISTIC`` (TorchRL's default: the most probable action) or ``RANDOM`` (sample).
     """
 
     def __init__(self, tables: LearnerTables, hparams: Hyperparameters | None = None, *, spec=None,
                  observation_spec=None, observation_encoding: str | None = None,
                  in_keys=("observation",), out_keys=None, return_log_prob: bool = True,
-                 log_prob_key="action_log_prob", default_interaction_type=InteractionType.RANDOM,
+                 log_prob_key="action_log_prob", default_interaction_type=InteractionType.DETERMINISTIC,
                  check_observations: bool = True):
         super().__init__()
         if not isinstance(tables, LearnerTables):
