@@ -95,3 +95,36 @@ def test_random_policy_and_collector_through_a_transform(chain):
     assert len(batches) == 2
     for b in batches:
         assert chain.action_mask[b["observation"], b["action"]].all()
+
+
+# -- 3. TabularUpdate: TorchRL's loss_* convention ------------------------------------------------
+
+@pytest.mark.parametrize("algo_name", ["qirl", "q", "td"])
+def test_tabular_update_returns_a_detached_loss_td(algo_name):
+    from conftest import random_mdp
+    from test_torchrl_modules import _random_batch
+
+    from qirl_torch import Hyperparameters, QiRL, QLearning, TDControl
+    from qirl_torch.torchrl import LearnerTables, TabularUpdate
+    from torchrl.objectives import LossModule
+
+    mdp = random_mdp(seed=11)
+    algo = {"qirl": QiRL(), "q": QLearning(mdp.action_mask), "td": TDControl(mdp)}[algo_name]
+    L = 5
+    hp = Hyperparameters.create(L, eta=0.3, k=0.05, seed=torch.arange(L))
+    update = TabularUpdate(LearnerTables(algo, mdp.action_mask, num_learners=L), hp)
+    assert isinstance(update, LossModule)
+    batch = _random_batch(mdp, (L, 1), torch.Generator().manual_seed(2))  # one step each: no repeats
+    out = update(batch)
+    losses = [v for k, v in out.items() if k.startswith("loss")]
+    assert [k for k in out.keys() if k.startswith("loss")] == ["loss_td"]
+    total = sum(losses)
+    assert total.ndim == 0 and torch.isfinite(total) and not total.requires_grad
+    # the TD error of each transition, on the pre-update table, is the estimator's advantage
+    torch.testing.assert_close(out["loss_td"], 0.5 * batch["advantage"].double().square().mean().float(),
+                               rtol=1e-5, atol=1e-6)
+    assert float(out["loss_td"]) > 0
+    # all steps masked (padding): nothing applied, loss 0
+    batch2 = _random_batch(mdp, (L, 2), torch.Generator().manual_seed(3))
+    batch2["collector", "mask"] = torch.zeros(L, 2, dtype=torch.bool)
+    assert float(update(batch2)["loss_td"]) == 0.0

@@ -3,8 +3,14 @@
 :class:`TabularUpdate` takes a collector batch ``[*batch, T]`` (time last, TorchRL's layout) and
 applies, **in place on the tables**, the core's per-step ``algorithm.update`` (QiRL: TD(0), then
 Q^L on the chosen action with L = F(r, V(s')) read after the TD step; the baselines: TD(0) or
-Q-learning). It has no parameters and no loss to back-propagate; it returns a TensorDict of
-scalars for logging.
+Q-learning). It has no parameters and nothing to back-propagate; it returns a TensorDict of
+scalars with TorchRL's ``loss_*`` convention: ``loss_td`` = 0.5 mean(delta^2), the loss of which the
+in-place TD step is the semi-gradient step (V(s) += eta delta is SGD with learning rate eta on
+0.5 delta^2 with the target held fixed), so ``sum(v for k, v in out.items() if k.startswith("loss"))``
+is a finite scalar for logging and early stopping. It is detached (``requires_grad=False``): the
+update has already been applied when ``forward`` returns, so there is no ``backward()`` to call,
+and an optimizer-driven trainer (``torchrl.trainers.Trainer``, which needs parameters) does not
+apply; use it in a collector loop (docs/torchrl.md, "TabularUpdate and the loss convention").
 
 Duplicate-update semantics. Transitions are applied one at a time in time order: for a
 per-learner batch ``[L, T]`` (entry b -> learner b) the update loops over t and is vectorised over
@@ -58,7 +64,9 @@ class TabularUpdate(LossModule):
             :func:`qirl_torch.backends.native.apply_transitions`, same order and semantics, to float
             rounding; CPU, the native backend's learners and dtypes).
 
-    ``forward(batch)`` returns a TensorDict (batch size ``[]``) with ``td_error`` (mean of
+    ``forward(batch)`` returns a TensorDict (batch size ``[]``) with ``loss_td`` (0.5 mean of the
+    squared TD errors, detached: the loss whose semi-gradient step the TD update took; 0 when no
+    transition was applied), ``td_error`` (mean of
     r + gamma V(s') - V(s), each computed just before its own update), ``abs_td_error``,
     ``iterations`` (mean L, QiRL), ``chosen_prob`` (mean pi(a|s) before the update),
     ``greedy_prob`` (mean max_a pi(a|s) at the visited states after the batch), ``frames``.
@@ -219,7 +227,9 @@ class TabularUpdate(LossModule):
         def wmean(x):
             return ((x.to(torch.float64) * weight).sum() / count).to(torch.float32)
 
+        out["loss_td"] = torch.zeros((), dtype=torch.float32)
         if stacked:
+            out["loss_td"] = 0.5 * wmean(stacked["td_error"].to(torch.float64).square())
             out["td_error"] = wmean(stacked["td_error"])
             out["abs_td_error"] = wmean(stacked["td_error"].abs())
             if "iterations" in stacked:
