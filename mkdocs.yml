@@ -5,6 +5,9 @@ site_description: Quantum-inspired reinforcement learning (Dong et al. 2012) in 
 docs_dir: docs
 site_dir: site
 strict: true
+# docs/_ext/ holds the build's own code (a griffe extension), not pages.
+exclude_docs: |
+  /_ext/
 
 theme:
   name: material
@@ -50,6 +53,9 @@ plugins:
       handlers:
         python:
           options:
+            # Sphinx roles (:func:`x`) in the docstrings become links (see the file).
+            extensions:
+              - docs/_ext/sphinx_roles.py:SphinxRoles
             docstring_style: google
             docstring_options:
               # The docstrings give types in the signature, not again in the text.
