@@ -128,3 +128,55 @@ def test_tabular_update_returns_a_detached_loss_td(algo_name):
     batch2 = _random_batch(mdp, (L, 2), torch.Generator().manual_seed(3))
     batch2["collector", "mask"] = torch.zeros(L, 2, dtype=torch.bool)
     assert float(update(batch2)["loss_td"]) == 0.0
+
+
+# -- 4. loggers through torchrl.record.loggers.get_logger -----------------------------------------
+
+def test_make_logger_goes_through_get_logger(tmp_path, monkeypatch):
+    import torchrl.record.loggers as loggers
+    from torchrl.record.loggers import CSVLogger
+
+    from qirl_torch.torchrl import log_metrics, make_logger
+
+    calls = []
+    real = loggers.get_logger
+
+    def spy(*args, **kwargs):
+        calls.append((args, kwargs))
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(loggers, "get_logger", spy)
+    logger = make_logger("exp", str(tmp_path), backend="csv")
+    assert isinstance(logger, CSVLogger)
+    assert calls == [(("csv",), {"logger_name": str(tmp_path), "experiment_name": "exp"})]
+    log_metrics(logger, {"td_error": torch.tensor(0.25), "frames": 8}, step=2)
+    assert (tmp_path / "exp" / "scalars" / "td_error.csv").exists()
+    with pytest.raises(ValueError, match="shape"):
+        log_metrics(logger, {"v": torch.zeros(3)}, step=0)
+
+
+@pytest.mark.parametrize("backend, package", [("tensorboard", "tensorboard"), ("wandb", "wandb"), ("mlflow", "mlflow")])
+def test_make_logger_names_the_missing_package(tmp_path, monkeypatch, backend, package):
+    from qirl_torch.torchrl import logging as qlog
+
+    monkeypatch.setattr(qlog, "_installed", lambda name: False)
+    with pytest.raises(ImportError, match=f"pip install {package}"):
+        qlog.make_logger("exp", str(tmp_path), backend=backend)
+    assert qlog.resolve_backend("auto") == "csv"
+    monkeypatch.setattr(qlog, "_installed", lambda name: True)
+    assert qlog.resolve_backend("auto") == "tensorboard"
+    with pytest.raises(ValueError, match="'TensorBoard'"):
+        qlog.make_logger("exp", str(tmp_path), backend="TensorBoard")
+
+
+@pytest.mark.parametrize("backend", ["tensorboard", "wandb", "mlflow"])
+def test_make_logger_optional_backends_when_installed(tmp_path, backend):
+    import importlib.util
+
+    from qirl_torch.torchrl import log_metrics, make_logger
+
+    if importlib.util.find_spec(backend) is None:
+        pytest.skip(f"{backend} is not installed")
+    kwargs = {"wandb_kwargs": {"mode": "offline"}} if backend == "wandb" else {}
+    logger = make_logger("exp", str(tmp_path), backend=backend, **kwargs)
+    log_metrics(logger, {"td_error": 0.5}, step=1)

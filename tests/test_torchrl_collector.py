@@ -335,8 +335,8 @@ def test_csv_logger(tmp_path):
     log_metrics(logger, {"td_error": torch.tensor(0.5)}, step=3)
     files = [os.path.join(d, f) for d, _, fs in os.walk(tmp_path) for f in fs]
     assert any("td_error" in f for f in files)
-    with pytest.raises(ValueError, match="backend"):
-        make_logger("run", str(tmp_path), backend="wandb")
+    with pytest.raises(ValueError, match="'nope'"):
+        make_logger("run", str(tmp_path), backend="nope")
 
 
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
