@@ -125,12 +125,12 @@ OUTCOMES = {"goal": "reached the goal", "collision": "collision", "timeout": "ti
 
 # (marker, colour, size) of each symbol; every marker has a black edge, to stand out on the map.
 _STYLE = {
-    "start": ("o", "tab:green", 7),
+    "start": ("o", "tab:green", 9),  # larger than the end squares: a start under an end shows as a ring
     "goal_mark": ("*", "tab:red", 15),
-    "end": ("s", "tab:orange", 6),
+    "end": ("s", "tab:orange", 5.5),
     "goal": ("D", "gold", 7),
     "collision": ("X", "magenta", 10),
-    "timeout": ("s", "tab:orange", 6),
+    "timeout": ("s", "tab:orange", 5.5),
 }
 
 
@@ -252,7 +252,7 @@ def draw_trajectories(
     ax.set_xticks([])
     ax.set_yticks([])
     if legend == "below":
-        ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.01), ncol=min(len(handles), 4),
+        ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.01), ncol=len(handles) if len(handles) <= 5 else -(-len(handles) // 2),
                   fontsize=10, frameon=False, handletextpad=0.4, columnspacing=1.2)
     elif legend == "inside":
         ax.legend(handles=handles, loc="lower right", fontsize=9, framealpha=0.9)
