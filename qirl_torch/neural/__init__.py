@@ -12,12 +12,13 @@ docs/neural.md. Import explicitly: ``import qirl_torch.neural`` (needs TorchRL):
 """
 
 from .actor import AmplitudeActor, amplitude_actor
-from .loss import NeuralQiRLLoss, amplification_target, infidelity
+from .loss import AmplificationLoss, NeuralQiRLLoss, amplification_target, infidelity
 from .networks import ACTIVATIONS, AmplitudeNetwork, ValueNetwork, value_operator
-from .training import evaluate_policy, train_neural_qirl
+from .training import evaluate_policy, train_neural_qirl, train_on_policy
 
 __all__ = [
     "ACTIVATIONS",
+    "AmplificationLoss",
     "AmplitudeActor",
     "AmplitudeNetwork",
     "NeuralQiRLLoss",
@@ -27,5 +28,6 @@ __all__ = [
     "evaluate_policy",
     "infidelity",
     "train_neural_qirl",
+    "train_on_policy",
     "value_operator",
 ]

@@ -58,7 +58,7 @@ from ..phase_matching import DEFAULT_MAX_ITERATIONS, _amplify_set_to, _match_to
 from ..schedules import GroverCap, MaxClamp, PaperSchedule
 from .actor import AmplitudeActor
 
-__all__ = ["NeuralQiRLLoss", "amplification_target", "infidelity"]
+__all__ = ["AmplificationLoss", "NeuralQiRLLoss", "amplification_target", "infidelity"]
 
 _RULES = ("target_prob", "grover")
 _EVIDENCE = ("paper", "advantage")
@@ -282,3 +282,161 @@ class NeuralQiRLLoss(LossModule):
     def total(losses: TensorDictBase) -> torch.Tensor:
         """The scalar to back-propagate: the sum of the entries whose names start with ``loss_``."""
         return sum(v for key, v in losses.items() if key.startswith("loss_"))
+
+
+class AmplificationLoss(LossModule):
+    r"""Neural QiRL in the on-policy form: regression onto the collecting policy's amplified rows.
+
+    A batch collected by an :class:`AmplitudeActor` holds, per transition, the row the actor
+    measured, ``alpha_old(s)`` (its ``"amplitudes"`` output), the action a and an advantage
+    estimate A (e.g. TorchRL's ``GAE``, as for ``ClipPPOLoss``). The target row is that row with a
+    amplified (A > 0) or shrunk (A < 0) by phase matching (Sec. III-A, Lemma 1):
+
+        e = (A - mean A) / (std A + 1e-8)          (per (mini)batch, ``normalize_advantage``)
+        t(s) = amplify_to(alpha_old(s), a, g + clip(k e, 0, kappa_max) (1 - g))      e >= 0
+        t(s) = shrink_to(alpha_old(s), a, g (1 - clip(-k e, 0, kappa_max)))           e <  0   (N3)
+
+    with g = |alpha_old,a(s)|^2, and
+
+        loss_amplitude = mean( 1 - |<t(s)|alpha_theta(s)>|^2 )        (infidelity, as eq. N2)
+        loss_critic    = critic_coef * mean( (V_w(s) - value_target)^2 )
+
+    Unlike :class:`NeuralQiRLLoss` (the target is the amplification of the network's *current*
+    row, so each optimiser step moves it by one small QiRL update and further steps compound), the
+    target here is fixed for the whole batch: several epochs of minibatch steps move the network
+    towards it and no further. So k and kappa_max bound how far one batch moves each row,
+    as PPO's clip bounds its ratio, and the advantage normalisation makes k independent of the
+    reward scale. The other actions keep their relative amplitudes (phase matching rescales the
+    complement as a whole), so the update is the multiplicative one of the tabular rule.
+
+    Args:
+        actor_network: the :class:`AmplitudeActor` being trained.
+        critic_network: a TorchRL ``ValueOperator`` (writes ``"state_value"``).
+        k: scale of the normalised advantage (the fraction of the remaining probability one
+            standard deviation of advantage moves). kappa_max: the largest such fraction.
+        shrink: shrink the chosen action on negative advantage (else only amplify).
+        normalize_advantage: standardise the advantages of each batch passed to ``forward``.
+        critic_coef: weight of ``loss_critic``. entropy_coef: weight of ``loss_entropy`` =
+            -entropy_coef * mean entropy of |alpha_theta|^2 (0: no such entry).
+
+    Keys (``set_keys``): ``observation``, ``action``, ``amplitudes`` (the collected rows, complex
+    ``[*B, A]`` or their real view ``[*B, A, 2]``), ``advantage``, ``value_target``, ``value``,
+    ``action_mask`` (None: no mask). ``forward`` returns ``loss_amplitude``, ``loss_critic``
+    (and ``loss_entropy``), and detached ``chosen_prob``, ``target_prob``, ``fidelity``, ``kl``
+    (KL(old || new) of the measurement distributions, mean).
+    """
+
+    @dataclass
+    class _AcceptedKeys:
+        """Keys of the batch."""
+
+        observation: NestedKey = "observation"
+        action: NestedKey = "action"
+        amplitudes: NestedKey = "amplitudes"
+        action_mask: NestedKey | None = None
+        advantage: NestedKey = "advantage"
+        value_target: NestedKey = "value_target"
+        value: NestedKey = "state_value"
+        reward: NestedKey = "reward"
+        done: NestedKey = "done"
+        terminated: NestedKey = "terminated"
+
+    default_keys = _AcceptedKeys
+    tensor_keys: _AcceptedKeys
+    default_value_estimator = ValueEstimators.GAE
+
+    def __init__(self, actor_network: AmplitudeActor, critic_network, *, k: float = 0.5, kappa_max: float = 0.9,
+                 shrink: bool = True, normalize_advantage: bool = True, critic_coef: float = 0.5,
+                 entropy_coef: float = 0.0, max_iterations: int | None = None):
+        super().__init__()
+        if not isinstance(actor_network, AmplitudeActor):
+            raise TypeError(f"actor_network must be an AmplitudeActor, got {type(actor_network).__name__}")
+        if not k >= 0 or not 0 <= kappa_max < 1:
+            raise ValueError(f"need k >= 0 and kappa_max in [0, 1), got k={k}, kappa_max={kappa_max}")
+        if not critic_coef >= 0 or not entropy_coef >= 0:
+            raise ValueError(f"critic_coef and entropy_coef must be >= 0, got {critic_coef}, {entropy_coef}")
+        self.actor_network = actor_network
+        self.amplitude_network = actor_network.network
+        self.critic_network = critic_network
+        self.k, self.kappa_max, self.shrink = float(k), float(kappa_max), bool(shrink)
+        self.normalize_advantage = bool(normalize_advantage)
+        self.critic_coef, self.entropy_coef = float(critic_coef), float(entropy_coef)
+        self.max_iterations = max_iterations
+        self.set_keys(observation=actor_network.in_keys[0], action=actor_network._out[0],
+                      amplitudes=actor_network._out[2], action_mask=actor_network.mask_key,
+                      value=critic_network.out_keys[0])
+
+    def make_value_estimator(self, value_type: ValueEstimators = None, **hyperparams):
+        """TorchRL's estimators on the critic (``GAE`` by default, as ``ClipPPOLoss``)."""
+        from torchrl.objectives.value import GAE, TD0Estimator
+
+        value_type = self.default_value_estimator if value_type is None else value_type
+        cls = {ValueEstimators.GAE: GAE, ValueEstimators.TD0: TD0Estimator}.get(value_type)
+        if cls is None:
+            raise NotImplementedError(f"{type(self).__name__} supports GAE and TD0, got {value_type}")
+        if cls is GAE:
+            hyperparams.setdefault("lmbda", 0.95)
+        hyperparams.setdefault("gamma", 0.99)
+        self.value_type = value_type
+        est = cls(value_network=self.critic_network, **hyperparams)
+        k = self.tensor_keys
+        est.set_keys(advantage=k.advantage, value_target=k.value_target, value=k.value, reward=k.reward,
+                     done=k.done, terminated=k.terminated)
+        self._value_estimator = est
+        return self
+
+    @property
+    def in_keys(self):
+        k = self.tensor_keys
+        keys = [k.observation, k.action, k.amplitudes, k.advantage, k.value_target]
+        return keys + ([k.action_mask] if k.action_mask is not None else [])
+
+    def _action(self, td: TensorDictBase) -> torch.Tensor:
+        action = td.get(self.tensor_keys.action)
+        if action.is_floating_point() or action.is_complex() or action.dtype == torch.bool:
+            raise TypeError(f"action must be an integer tensor, got dtype {action.dtype}")
+        if action.ndim == td.ndim + 1:
+            action = action.argmax(-1)
+        if tuple(action.shape) != tuple(td.batch_size):
+            raise ValueError(f"action must have shape {tuple(td.batch_size)}, got {tuple(action.shape)}")
+        return action.to(torch.int64)
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDict:
+        k = self.tensor_keys
+        for key in (k.observation, k.action, k.amplitudes, k.advantage, k.value_target):
+            if tensordict.get(key, None) is None:
+                hint = " (run the value estimator first: loss.value_estimator(batch))" if key in (k.advantage, k.value_target) else ""
+                raise KeyError(f"the batch has no entry {key!r}{hint}; keys present: "
+                               f"{sorted(map(str, tensordict.keys(True, True)))}")
+        action = self._action(tensordict)
+        old = tensordict.get(k.amplitudes)
+        if not old.is_complex():
+            old = torch.view_as_complex(old.contiguous())
+        old = old.detach().to(torch.complex128)
+        old = old / old.abs().square().sum(-1, keepdim=True).sqrt()  # float32 rounding of the stored row
+        adv = tensordict.get(k.advantage).detach().reshape(tensordict.batch_size).to(torch.float64)
+        if self.normalize_advantage and adv.numel() > 1:
+            adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+        with torch.no_grad():
+            target = amplification_target(old, action, adv, rule="target_prob", k=self.k, kappa_max=self.kappa_max,
+                                          shrink=self.shrink, max_iterations=self.max_iterations)
+        mask = None if k.action_mask is None else tensordict.get(k.action_mask)
+        amp = self.amplitude_network(tensordict.get(k.observation), mask)
+        inf = infidelity(target.to(amp.dtype), amp)
+        out = {"loss_amplitude": inf.mean()}
+        v = self.critic_network(tensordict.select(*self.critic_network.in_keys).copy()).get(k.value)
+        vt = tensordict.get(k.value_target).detach()
+        out["loss_critic"] = self.critic_coef * (v.reshape(vt.shape) - vt).square().mean()
+        probs = amp.real.square() + amp.imag.square()
+        if self.entropy_coef > 0:
+            ent = -(probs * probs.clamp_min(1e-30).log()).sum(-1)
+            out["loss_entropy"] = -self.entropy_coef * ent.mean()
+        with torch.no_grad():
+            p_old = old.real.square() + old.imag.square()
+            p_t = target.real.square() + target.imag.square()
+            p_new = probs.detach().to(torch.float64)
+            pick = action.unsqueeze(-1)
+            kl = (p_old * (p_old.clamp_min(1e-30).log() - p_new.clamp_min(1e-30).log())).sum(-1)
+            out.update(chosen_prob=p_old.gather(-1, pick).mean().float(), target_prob=p_t.gather(-1, pick).mean().float(),
+                       fidelity=(1 - inf.detach()).mean().float(), kl=kl.mean().float())
+        return TensorDict(out, batch_size=[])

@@ -12,7 +12,7 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.nn.probabilistic import InteractionType, set_interaction_type
 
-__all__ = ["train_neural_qirl", "evaluate_policy"]
+__all__ = ["train_neural_qirl", "train_on_policy", "evaluate_policy"]
 
 
 def train_neural_qirl(env, actor, loss_module, optimizer, *, total_frames: int, frames_per_batch: int,
@@ -65,6 +65,70 @@ def train_neural_qirl(env, actor, loss_module, optimizer, *, total_frames: int, 
                 callback(step, batch, losses)
     finally:
         collector.shutdown()
+    return history
+
+
+def train_on_policy(env, actor, loss_module, optimizer, *, total_frames: int, frames_per_batch: int,
+                    epochs: int = 4, minibatches: int = 4, anneal_lr: bool = True, max_grad_norm: float | None = 0.5,
+                    generator: torch.Generator | None = None, callback=None) -> list[dict]:
+    """PPO's loop for any loss with a value estimator: :class:`AmplificationLoss` or TorchRL's ``ClipPPOLoss``.
+
+    Per collected batch (``[*B, T]``): the loss's value estimator (``GAE`` by default) writes the
+    advantages and value targets, then ``epochs`` passes over ``minibatches`` random minibatches
+    of the flattened batch each take one optimiser step on the sum of the ``loss_*`` entries. The
+    same loop therefore trains one amplitude network by amplitude amplification or by PPO's
+    clipped objective (the ablation of docs/neural.md).
+
+    Args:
+        env, actor: a batched TorchRL env and its policy (the collector's).
+        loss_module: has ``value_estimator`` and returns ``loss_*`` entries.
+        optimizer: a ``torch.optim`` optimiser over ``loss_module.parameters()``.
+        anneal_lr: decay every group's learning rate linearly to 0 over the batches.
+        max_grad_norm: gradient-norm clip over the optimiser's parameters (None: none).
+        generator: ``torch.Generator`` for the minibatch permutations (None: seeded 0).
+        callback: ``callback(step, batch, losses)`` after each batch.
+
+    Returns: one dict of floats per batch (the last minibatch's outputs, plus ``frames``).
+    """
+    from torchrl.collectors import Collector
+
+    if frames_per_batch % env.batch_size.numel():
+        raise ValueError(f"frames_per_batch {frames_per_batch} must be a multiple of the env batch {tuple(env.batch_size)}")
+    if epochs < 1 or minibatches < 1:
+        raise ValueError(f"epochs and minibatches must be >= 1, got {epochs}, {minibatches}")
+    n_batches = max(total_frames // frames_per_batch, 1)
+    generator = torch.Generator().manual_seed(0) if generator is None else generator
+    base_lr = [group["lr"] for group in optimizer.param_groups]
+    params = [p for group in optimizer.param_groups for p in group["params"]]
+    collector = Collector(env, actor, frames_per_batch=frames_per_batch, total_frames=n_batches * frames_per_batch,
+                          auto_register_policy_transforms=False)
+    history, frames = [], 0
+    try:
+        for step, batch in enumerate(collector):
+            frames += batch.numel()
+            if anneal_lr:
+                for group, lr in zip(optimizer.param_groups, base_lr):
+                    group["lr"] = lr * (1 - step / n_batches)
+            with torch.no_grad():
+                loss_module.value_estimator(batch)
+            flat = batch.reshape(-1)
+            for _ in range(epochs):
+                for idx in torch.randperm(flat.numel(), generator=generator).chunk(minibatches):
+                    losses = loss_module(flat[idx])
+                    optimizer.zero_grad()
+                    sum(v for key, v in losses.items() if key.startswith("loss_")).backward()
+                    if max_grad_norm is not None:
+                        torch.nn.utils.clip_grad_norm_(params, max_grad_norm)
+                    optimizer.step()
+            row = {key: float(v.detach()) for key, v in losses.items() if v.numel() == 1}
+            row["frames"] = frames
+            history.append(row)
+            if callback is not None:
+                callback(step, batch, losses)
+    finally:
+        collector.shutdown()
+        for group, lr in zip(optimizer.param_groups, base_lr):
+            group["lr"] = lr
     return history
 
 

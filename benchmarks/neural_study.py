@@ -1,0 +1,297 @@
+"""Neural QiRL vs amplitude-PPO vs PPO vs DQN on CartPole-v1: a search, fresh seeds, robustness rows.
+
+Every method gets the same frames, the same on-policy loop where it applies (TorchRL ``Collector``
+on Gymnasium's own CartPole-v1 through ``GymWrapper``, ``GAE``, epochs of minibatches, Adam with a
+linearly decayed learning rate, gradient-norm clip 0.5), the same two-layer tanh networks of 64
+units and the same 4-setting search (two learning rates x one method-specific knob, fixed before
+the search ran). Methods:
+
+* ``qirl``: :class:`qirl_torch.neural.AmplificationLoss`, amplitude network, GAE advantages
+  normalised per minibatch, targets amplified/shrunk from the collected rows (eq. N3); knob k.
+* ``amp-ppo``: the same amplitude network and actor trained by TorchRL's ``ClipPPOLoss`` unchanged;
+  knob: entropy coefficient.
+* ``ppo``: TorchRL's ``ProbabilisticActor`` (Categorical logits) + ``ClipPPOLoss``; knob: entropy.
+* ``dqn``: TorchRL's ``QValueActor`` + ``EGreedyModule`` + ``DQNLoss`` (double DQN, soft target
+  update), replay buffer; knob: the target update rate tau.
+
+Evaluation: 100 episodes of the greedy policy (DETERMINISTIC: most probable action / argmax Q) on
+env seed 10 000 + run seed, mean return; during training, 20 greedy episodes every 10 batches (the
+learning curve and the first frame count at which 475 was reached).
+
+Stages (each appends one JSON line per run to ``--out``; existing runs are skipped, so a stage can
+be split over processes with ``--shard i/n`` and resumed)::
+
+    python benchmarks/neural_study.py search  --out outputs/neural_study/runs.jsonl --shard 0/2
+    python benchmarks/neural_study.py final   --out outputs/neural_study/runs.jsonl      # best setting, 10 fresh seeds
+    python benchmarks/neural_study.py robust  --out outputs/neural_study/runs.jsonl      # lr x0.3 / x3 of the best
+    python benchmarks/neural_study.py report  --out outputs/neural_study/runs.jsonl      # tables + curves
+
+Run with ``OMP_NUM_THREADS=1`` (one core per process).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+
+import numpy as np
+import torch
+from torch import nn
+
+FRAMES = 100_000
+N_ENVS, STEPS = 8, 128            # 1024 frames per batch
+EPOCHS, MINIBATCHES = 4, 4
+SEARCH_SEEDS = (100, 101, 102)
+FINAL_SEEDS = tuple(range(1000, 1010))
+GRID = {  # fixed before the search: lr x method knob
+    "qirl": [{"lr": lr, "k": k} for lr in (5e-4, 2e-3) for k in (0.5, 2.0)],
+    "amp-ppo": [{"lr": lr, "ent": e} for lr in (5e-4, 2e-3) for e in (0.0, 0.01)],
+    "ppo": [{"lr": lr, "ent": e} for lr in (5e-4, 2e-3) for e in (0.0, 0.01)],
+    "dqn": [{"lr": lr, "tau": t} for lr in (5e-4, 2e-3) for t in (0.01, 0.05)],
+}
+METHODS = tuple(GRID)
+SOLVED = 475.0
+
+
+def make_env(n: int, seed: int):
+    import gymnasium as gym
+    from torchrl.envs import GymWrapper
+
+    venv = gym.make_vec("CartPole-v1", num_envs=n, vectorization_mode="sync",
+                        vector_kwargs={"autoreset_mode": gym.vector.AutoresetMode.SAME_STEP})
+    env = GymWrapper(venv, categorical_action_encoding=True)
+    env.set_seed(seed)
+    return env
+
+
+def mlp(i: int, o: int, h: int = 64, last_gain: float = 0.01) -> nn.Sequential:
+    net = nn.Sequential(nn.Linear(i, h), nn.Tanh(), nn.Linear(h, h), nn.Tanh(), nn.Linear(h, o))
+    for m in net:
+        if isinstance(m, nn.Linear):
+            nn.init.orthogonal_(m.weight, 2 ** 0.5)
+            nn.init.zeros_(m.bias)
+    nn.init.orthogonal_(net[-1].weight, last_gain)
+    return net
+
+
+@torch.no_grad()
+def evaluate(policy, episodes: int, seed: int) -> float:
+    """Mean return of the first episode of ``episodes`` parallel envs, greedy actions."""
+    from tensordict.nn import InteractionType, set_interaction_type
+
+    env = make_env(episodes, seed)
+    td = env.reset()
+    ret = torch.zeros(episodes)
+    finished = torch.zeros(episodes, dtype=torch.bool)
+    with set_interaction_type(InteractionType.DETERMINISTIC):
+        while not bool(finished.all()):
+            td = policy(td)
+            td, nxt = env.step_and_maybe_reset(td)
+            ret += td["next", "reward"].reshape(-1) * (~finished)
+            finished |= td["next", "done"].reshape(-1)
+            td = nxt
+    env.close()
+    return float(ret.mean())
+
+
+def _train_returns(batch, ep_ret: torch.Tensor, out: list) -> None:
+    r = batch["next", "reward"].reshape(N_ENVS, -1)
+    d = batch["next", "done"].reshape(N_ENVS, -1)
+    for t in range(r.shape[1]):
+        ep_ret += r[:, t]
+        for j in torch.nonzero(d[:, t]).flatten().tolist():
+            out.append(float(ep_ret[j]))
+            ep_ret[j] = 0
+
+
+def run_on_policy(method: str, seed: int, lr: float, frames: int, k: float = 1.0, ent: float = 0.0,
+                  eval_every: int = 10) -> dict:
+    import qirl_torch.neural as qn
+    from tensordict.nn import TensorDictModule
+    from torchrl.collectors import Collector
+    from torchrl.modules import ProbabilisticActor, ValueOperator
+    from torchrl.objectives import ClipPPOLoss
+    from torchrl.objectives.value import GAE
+
+    torch.manual_seed(seed)
+    gen = torch.Generator().manual_seed(seed)
+    env = make_env(N_ENVS, seed)
+    if method == "ppo":
+        logits = TensorDictModule(mlp(4, 2), ["observation"], ["logits"])
+        actor = ProbabilisticActor(logits, in_keys=["logits"], distribution_class=torch.distributions.Categorical,
+                                   spec=env.action_spec, return_log_prob=True)
+    else:
+        actor = qn.AmplitudeActor(qn.AmplitudeNetwork(4, 2, hidden=(64, 64)), spec=env.action_spec, seed=seed)
+    critic = ValueOperator(mlp(4, 1, last_gain=1.0), in_keys=["observation"])
+    if method == "qirl":
+        loss = qn.AmplificationLoss(actor, critic, k=k, kappa_max=0.95)
+    else:
+        loss = ClipPPOLoss(actor, critic, clip_epsilon=0.2, entropy_coeff=ent, normalize_advantage=True)
+    gae = GAE(gamma=0.99, lmbda=0.95, value_network=critic, average_gae=False)
+    opt = torch.optim.Adam(loss.parameters(), lr=lr, eps=1e-5)
+    fpb = N_ENVS * STEPS
+    n_batches = frames // fpb
+    collector = Collector(env, actor, frames_per_batch=fpb, total_frames=n_batches * fpb,
+                          auto_register_policy_transforms=False)
+    curve, train_returns, ep_ret, seen, t0 = [], [], torch.zeros(N_ENVS), 0, time.time()
+    eval_s = 0.0
+    for i, batch in enumerate(collector):
+        seen += batch.numel()
+        _train_returns(batch, ep_ret, train_returns)
+        for group in opt.param_groups:
+            group["lr"] = lr * (1 - i / n_batches)
+        with torch.no_grad():
+            gae(batch)
+        flat = batch.reshape(-1)
+        for _ in range(EPOCHS):
+            for idx in torch.randperm(flat.numel(), generator=gen).chunk(MINIBATCHES):
+                out = loss(flat[idx])
+                total = sum(v for key, v in out.items() if key.startswith("loss_"))
+                opt.zero_grad()
+                total.backward()
+                nn.utils.clip_grad_norm_(loss.parameters(), 0.5)
+                opt.step()
+        if (i + 1) % eval_every == 0 or i + 1 == n_batches:
+            te = time.time()
+            recent = train_returns[-20:]
+            curve.append({"frames": seen, "eval_return": evaluate(actor, 20, 20_000 + seed + i),
+                          "train_return": sum(recent) / max(len(recent), 1)})
+            eval_s += time.time() - te
+    collector.shutdown()
+    train_s = time.time() - t0 - eval_s
+    return {"final_return": evaluate(actor, 100, 10_000 + seed), "train_s": train_s, "curve": curve}
+
+
+def run_dqn(seed: int, lr: float, frames: int, tau: float = 0.01, eval_every: int = 80) -> dict:
+    from tensordict.nn import TensorDictSequential
+    from torchrl.collectors import Collector
+    from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+    from torchrl.modules import EGreedyModule, QValueActor
+    from torchrl.objectives import DQNLoss, SoftUpdate
+
+    torch.manual_seed(seed)
+    env = make_env(N_ENVS, seed)
+    qnet = QValueActor(mlp(4, 2, last_gain=1.0), in_keys=["observation"], spec=env.action_spec_unbatched)
+    explore = EGreedyModule(env.action_spec_unbatched, eps_init=1.0, eps_end=0.05, annealing_num_steps=frames // 2)
+    policy = TensorDictSequential(qnet, explore)
+    loss = DQNLoss(qnet, action_space=env.action_spec_unbatched, delay_value=True, double_dqn=True)
+    loss.make_value_estimator(gamma=0.99)
+    target = SoftUpdate(loss, tau=tau)
+    opt = torch.optim.Adam(loss.parameters(), lr=lr)
+    rb = TensorDictReplayBuffer(storage=LazyTensorStorage(50_000), batch_size=128)
+    fpb = N_ENVS * 16                 # 128 frames per batch, 16 updates: one update per 8 frames
+    n_batches = frames // fpb
+    collector = Collector(env, policy, frames_per_batch=fpb, total_frames=n_batches * fpb,
+                          auto_register_policy_transforms=False)
+    curve, train_returns, ep_ret, seen, t0, eval_s = [], [], torch.zeros(N_ENVS), 0, time.time(), 0.0
+    for i, batch in enumerate(collector):
+        seen += batch.numel()
+        _train_returns(batch, ep_ret, train_returns)
+        rb.extend(batch.reshape(-1))
+        explore.step(batch.numel())
+        if len(rb) >= 1000:
+            for _ in range(16):
+                out = loss(rb.sample())
+                opt.zero_grad()
+                out["loss"].backward()
+                nn.utils.clip_grad_norm_(loss.parameters(), 10.0)
+                opt.step()
+                target.step()
+        if (i + 1) % eval_every == 0 or i + 1 == n_batches:
+            te = time.time()
+            recent = train_returns[-20:]
+            curve.append({"frames": seen, "eval_return": evaluate(qnet, 20, 20_000 + seed + i),
+                          "train_return": sum(recent) / max(len(recent), 1)})
+            eval_s += time.time() - te
+    collector.shutdown()
+    return {"final_return": evaluate(qnet, 100, 10_000 + seed), "train_s": time.time() - t0 - eval_s, "curve": curve}
+
+
+def run(method: str, setting: dict, seed: int, frames: int = FRAMES, lr_scale: float = 1.0) -> dict:
+    lr = setting["lr"] * lr_scale
+    if method == "dqn":
+        res = run_dqn(seed, lr, frames, tau=setting["tau"])
+    else:
+        res = run_on_policy(method, seed, lr, frames, k=setting.get("k", 1.0), ent=setting.get("ent", 0.0))
+    solved_at = next((c["frames"] for c in res["curve"] if c["eval_return"] >= SOLVED), None)
+    return {"method": method, "setting": setting, "seed": seed, "frames": frames, "lr_scale": lr_scale,
+            "solved_at_frames": solved_at, **res}
+
+
+# -- stages ---------------------------------------------------------------------------------------
+def _key(method, setting, seed, lr_scale, stage):
+    return json.dumps([stage, method, setting, seed, lr_scale], sort_keys=True)
+
+
+def load(path: str) -> list[dict]:
+    if not os.path.exists(path):
+        return []
+    with open(path) as f:
+        return [json.loads(line) for line in f if line.strip()]
+
+
+def best_settings(rows: list[dict]) -> dict:
+    """Per method, the search setting with the highest mean final return over the search seeds."""
+    best = {}
+    for m in METHODS:
+        scores = []
+        for s in GRID[m]:
+            vals = [r["final_return"] for r in rows if r["stage"] == "search" and r["method"] == m and r["setting"] == s]
+            if len(vals) == len(SEARCH_SEEDS):
+                scores.append((float(np.mean(vals)), s))
+        if len(scores) == len(GRID[m]):
+            best[m] = max(scores, key=lambda x: x[0])[1]
+    return best
+
+
+def jobs(stage: str, rows: list[dict], methods) -> list[tuple]:
+    if stage == "search":
+        return [(m, s, seed, 1.0) for m in methods for s in GRID[m] for seed in SEARCH_SEEDS]
+    best = best_settings(rows)
+    missing = [m for m in methods if m not in best]
+    if missing:
+        raise SystemExit(f"the search is not complete for {missing}: run the 'search' stage first")
+    scales = (1.0,) if stage == "final" else (0.3, 3.0)
+    return [(m, best[m], seed, sc) for m in methods for sc in scales for seed in FINAL_SEEDS]
+
+
+def main(argv=None) -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("stage", choices=("search", "final", "robust", "report"), help="which stage to run")
+    p.add_argument("--out", default="outputs/neural_study/runs.jsonl", help="JSON-lines results file (appended)")
+    p.add_argument("--methods", default=",".join(METHODS), help=f"comma list of {METHODS} (default: all)")
+    p.add_argument("--shard", default="0/1", help="i/n: run every n-th job starting at i (default 0/1)")
+    p.add_argument("--frames", type=int, default=FRAMES, help=f"frames per run (default {FRAMES})")
+    a = p.parse_args(argv)
+    torch.set_num_threads(1)
+    if a.stage == "report":
+        from neural_study_report import report  # noqa: E402  (benchmarks/ on sys.path)
+
+        report(load(a.out), a.out)
+        return
+    methods = [m for m in a.methods.split(",") if m]
+    for m in methods:
+        if m not in METHODS:
+            raise SystemExit(f"unknown method {m!r}; valid: {METHODS}")
+    i, n = (int(x) for x in a.shard.split("/"))
+    os.makedirs(os.path.dirname(a.out) or ".", exist_ok=True)
+    rows = load(a.out)
+    done = {_key(r["method"], r["setting"], r["seed"], r["lr_scale"], r["stage"]) for r in rows}
+    todo = [j for j in jobs(a.stage, rows, methods) if _key(*j, a.stage) not in done][i::n]
+    print(f"{a.stage}: {len(todo)} runs to do (shard {a.shard})", flush=True)
+    for method, setting, seed, scale in todo:
+        res = run(method, setting, seed, a.frames, scale)
+        res["stage"] = a.stage
+        with open(a.out, "a") as f:
+            f.write(json.dumps(res) + "\n")
+        print(f"{method} {setting} seed {seed} lr x{scale}: return {res['final_return']:.1f}, "
+              f"solved at {res['solved_at_frames']}, {res['train_s']:.0f} s", flush=True)
+    print(f"wrote {a.out}")
+
+
+if __name__ == "__main__":
+    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+    main()
