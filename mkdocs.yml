@@ -52,6 +52,10 @@ plugins:
       default_handler: python
       handlers:
         python:
+          # qirl_envs lives in envs/ (setuptools package-dir); griffe finds packages by their folder
+          # name, so docs/_ext/src/qirl_envs is a symlink to ../../../envs, read statically
+          # (without it griffe imports qirl_envs and inspects it, importing TorchRL: ~10 s).
+          paths: [docs/_ext/src, .]
           options:
             # Sphinx roles (:func:`x`) in the docstrings become links (see the file).
             extensions:

@@ -54,7 +54,7 @@ def test_every_docs_page_is_in_the_nav():
     pytest.importorskip("mkdocs")
     cfg = _config()
     nav = set(_nav_pages(cfg["nav"]))
-    pages = {p.relative_to(DOCS).as_posix() for p in DOCS.rglob("*.md")}
+    pages = {p.relative_to(DOCS).as_posix() for p in DOCS.rglob("*.md") if "_ext" not in p.relative_to(DOCS).parts}
     orphans = sorted(pages - nav)
     assert not orphans, f"docs pages not in mkdocs.yml's nav (add them, or they are unreachable on the site): {orphans}"
     missing = sorted(nav - pages)
