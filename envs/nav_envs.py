@@ -2,8 +2,17 @@
 
 Both wrap one *core* (:class:`grid_world.GridWorld` or :class:`corridor.Corridor`) whose pure
 ``reset``/``step`` do all the work, so a TorchRL env with ``batch_size [1]`` and a Gymnasium env
-seeded alike produce identical trajectories (tested). Randomness: one ``torch.Generator`` per env,
-seeded by ``set_seed`` / ``reset(seed=...)``.
+seeded alike produce identical trajectories (tested). Randomness: one ``torch.Generator`` per env.
+The TorchRL env seeds it with ``set_seed`` (``seed=0`` by default). The Gymnasium env follows
+Gymnasium's convention: ``reset(seed=s)`` seeds ``self.np_random`` (``super().reset(seed=s)``) and
+the core's ``torch.Generator`` is seeded from a draw of ``self.np_random``; later resets without a
+seed continue both streams, and a fresh env reset without a seed draws its seed from the OS
+(two such envs differ). Time limit: the Gymnasium ids are registered with
+``max_episode_steps`` = the params' ``max_steps`` (``GridParams`` 1000, ``CorridorParams`` 400), so
+``gym.make``'s ``TimeLimit`` and the env's own truncation fire at the same step. To change the
+limit pass both, ``gym.make(id, max_steps=N, max_episode_steps=N)`` (the env cannot see the
+``TimeLimit`` wrapped around it; with only one of them the episode ends at the smaller limit and
+``env.spec.max_episode_steps`` may not be it).
 
 TorchRL keys: ``"observation"`` float32 ``[B, obs_dim]``, ``"action"`` int64 ``[B]`` (categorical),
 ``"reward"`` float32 ``[B, 1]``, ``"done"``/``"terminated"``/``"truncated"`` bool ``[B, 1]``.
@@ -129,7 +138,10 @@ class CorridorEnv(_NavTorchEnv):
 
 
 class _NavGymEnv(gym.Env):
-    """One robot of a navigation core as a ``gymnasium.Env`` (float32 Box obs, Discrete actions)."""
+    """One robot of a navigation core as a ``gymnasium.Env`` (float32 Box obs, Discrete actions).
+
+    ``torch_seed``: the seed of the core's ``torch.Generator``, drawn from ``self.np_random`` at the
+    last seeding reset; a TorchRL env given ``set_seed(env.torch_seed)`` follows the same trajectory."""
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
 
@@ -138,7 +150,9 @@ class _NavGymEnv(gym.Env):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         self.core = core
         self.render_mode = render_mode
-        self.generator = torch.Generator(device=core.device).manual_seed(0)
+        self.generator = torch.Generator(device=core.device)
+        self._generator_seeded = False
+        self.torch_seed: int | None = None  # the core generator's seed, drawn from np_random at seeding
         self.observation_space = gym.spaces.Box(
             low=core.obs_low.cpu().numpy(), high=core.obs_high.cpu().numpy(), dtype=np.float32
         )
@@ -146,9 +160,11 @@ class _NavGymEnv(gym.Env):
         self.state = None
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        super().reset(seed=seed)
-        if seed is not None:
-            self.generator.manual_seed(int(seed))
+        super().reset(seed=seed)  # seeds self.np_random (from the OS on the first reset without a seed)
+        if seed is not None or not self._generator_seeded:
+            self.torch_seed = int(self.np_random.integers(0, 2**63 - 1))
+            self.generator.manual_seed(self.torch_seed)
+            self._generator_seeded = True
         self.state, obs = self.core.reset(1, self.generator, **(options or {}))
         return obs[0].cpu().numpy(), {}
 

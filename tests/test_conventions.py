@@ -180,3 +180,76 @@ def test_make_logger_optional_backends_when_installed(tmp_path, backend):
     kwargs = {"wandb_kwargs": {"mode": "offline"}} if backend == "wandb" else {}
     logger = make_logger("exp", str(tmp_path), backend=backend, **kwargs)
     log_metrics(logger, {"td_error": 0.5}, step=1)
+
+
+# -- 5. Gymnasium conventions of the qirl/... ids -------------------------------------------------
+
+GYM_IDS = ["qirl/GridNav-v0", "qirl/GridNavClustered-v0", "qirl/GridWander-v0", "qirl/Corridor-v0"]
+
+
+@pytest.mark.parametrize("env_id", GYM_IDS)
+def test_gymnasium_env_checker_passes(env_id):
+    import warnings
+
+    import gymnasium as gym
+    from gymnasium.utils.env_checker import check_env
+
+    import qirl_envs  # noqa: F401  (registers the ids)
+
+    env = gym.make(env_id)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the checker reports problems as warnings
+        check_env(env.unwrapped)
+
+
+@pytest.mark.parametrize("env_id", GYM_IDS)
+def test_gymnasium_seeding_through_np_random(env_id):
+    import gymnasium as gym
+    import numpy as np
+
+    import qirl_envs  # noqa: F401
+
+    first = [gym.make(env_id).reset()[0] for _ in range(2)]
+    assert not np.array_equal(*first), "two fresh unseeded resets must differ"
+    a, b = gym.make(env_id), gym.make(env_id)
+    oa, ob = a.reset(seed=7)[0], b.reset(seed=7)[0]
+    assert np.array_equal(oa, ob)
+    for _ in range(5):
+        ra, rb = a.step(1), b.step(1)
+        assert np.array_equal(ra[0], rb[0]) and ra[1:4] == rb[1:4]
+    assert not np.array_equal(a.reset(seed=8)[0], gym.make(env_id).reset(seed=7)[0])
+    # the next unseeded reset continues the seeded stream: reproducible, and a new episode
+    a.reset(seed=7), b.reset(seed=7)
+    na, nb = a.reset()[0], b.reset()[0]
+    assert np.array_equal(na, nb) and not np.array_equal(na, oa)
+
+
+@pytest.mark.parametrize("env_id, limit", [("qirl/GridNav-v0", 1000), ("qirl/GridWander-v0", 1000),
+                                           ("qirl/Corridor-v0", 400)])
+def test_gymnasium_max_episode_steps_registered_and_consistent(env_id, limit):
+    import gymnasium as gym
+
+    import qirl_envs  # noqa: F401
+
+    env = gym.make(env_id)
+    assert env.spec.max_episode_steps == limit == env.unwrapped.core.params.max_steps
+    # both limits changed together: the episode is truncated at N by the env and the TimeLimit at once
+    env = gym.make(env_id, max_steps=6, max_episode_steps=6)
+    env.reset(seed=0)
+    steps, terminated, truncated = 0, False, False
+    while not (terminated or truncated):
+        _, _, terminated, truncated, _ = env.step(0)
+        steps += 1
+    assert steps <= 6 and (terminated or steps == 6)
+
+
+def test_gymnasium_module_prefixed_id_needs_no_import():
+    """``gym.make("qirl_envs:qirl/GridNav-v0")`` imports qirl_envs itself (Gymnasium 1.x has no plugin
+    entry points, so the bare id needs ``import qirl_envs`` first: docs/envs.md)."""
+    import subprocess
+    import sys
+
+    code = ("import gymnasium as gym, sys; assert 'qirl_envs' not in sys.modules; "
+            "env = gym.make('qirl_envs:qirl/GridNav-v0'); env.reset(seed=0); print(env.spec.max_episode_steps)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip().splitlines()[-1] == "1000"

@@ -42,9 +42,9 @@ def test_registered_gym_envs_pass_check_env(env_id):
 
 
 def side_by_side(tenv, genv, steps, seed):
-    tenv.set_seed(seed)
+    obs, _ = genv.reset(seed=seed)  # seeds np_random, which seeds the core's torch generator
+    tenv.set_seed(genv.torch_seed)
     td = tenv.reset()
-    obs, _ = genv.reset(seed=seed)
     assert np.array_equal(td["observation"][0].numpy(), obs)
     g = torch.Generator().manual_seed(seed)
     n_done = 0
