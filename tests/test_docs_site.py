@@ -68,7 +68,9 @@ def test_docstring_parameter_names_are_in_the_signatures():
     ``__init__``), unless the function takes ``**kwargs``."""
     pytest.importorskip("mkdocs")
     griffe = pytest.importorskip("griffe")
-    loader = griffe.GriffeLoader(docstring_parser=griffe.Parser.google)
+    # the search paths of mkdocs.yml: qirl_envs (folder envs/) through the symlink docs/_ext/src/qirl_envs
+    search = [str(DOCS / "_ext" / "src"), str(ROOT), *sys.path]
+    loader = griffe.GriffeLoader(docstring_parser=griffe.Parser.google, search_paths=search, allow_inspection=False)
     packages = [loader.load(name) for name in ("qirl_torch", "qirl_envs")]
     bad, checked = [], 0
 
