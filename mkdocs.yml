@@ -112,4 +112,6 @@ nav:
       - Evaluation: api/evaluation.md
       - TorchRL modules: api/torchrl.md
       - Neural: api/neural.md
+      - Studies and runners: api/runners.md
       - qirl_envs: api/qirl_envs.md
+      - Backends and internals: api/internals.md
