@@ -237,8 +237,8 @@ def draw_trajectories(
                 if sel.any():
                     _marker(ax, ends[sel, 0], ends[sel, 1], o)
                 key(o, f"{label} ({int(sel.sum())})")
-    if goals is not None:
-        g = _as_points(goals).reshape(-1, 2) + offset
+    g = None if goals is None else _as_points(goals).reshape(-1, 2) + offset
+    if g is not None and len(g):
         _marker(ax, g[:, 0], g[:, 1], "goal_mark")
         key("goal_mark", "goal")
     if isinstance(core, Corridor):
@@ -251,7 +251,9 @@ def draw_trajectories(
         ax.set_title(title, fontsize=11)
     ax.set_xticks([])
     ax.set_yticks([])
-    if legend == "below":
+    if not handles:
+        pass
+    elif legend == "below":
         ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.01), ncol=len(handles) if len(handles) <= 5 else -(-len(handles) // 2),
                   fontsize=10, frameon=False, handletextpad=0.4, columnspacing=1.2)
     elif legend == "inside":

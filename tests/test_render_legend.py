@@ -81,3 +81,8 @@ def test_bad_outcomes_and_trajectories(world, tmp_path):
             plt.close(fig)
     assert not p.exists()
     assert set(OUTCOMES) == {"goal", "collision", "timeout"}
+
+
+def test_no_trajectories_and_no_goals(world, tmp_path):
+    assert save_trajectories_png(tmp_path / "e.png", world, [], goals=[]) == []
+    assert save_trajectories_png(tmp_path / "c.png", Corridor(), []) == ["target room", "room centre (odometry goal)"]
