@@ -10,7 +10,8 @@ every moment).
 
 Reading uses ``torch.load(weights_only=True)`` (no code runs from the file) and turns every
 failure into :class:`CheckpointError` with the path: a missing file is ``FileNotFoundError``, a
-truncated, corrupted or foreign one "is not a qirl-torch checkpoint or is truncated". What the
+truncated, empty, corrupted or foreign one "checkpoint PATH is truncated or not a qirl-torch
+checkpoint (...)", with the size and a one-line reason. What the
 file *contains* is checked by the loaders themselves, before they change anything.
 """
 
@@ -97,6 +98,21 @@ def _keep_previous(path: str, directory: str) -> None:
     os.replace(link, path + ".prev")
 
 
+def _read_failure(exc: Exception, size: int) -> str:
+    """A one-line reason for a failed ``torch.load``, without torch's advice to load with
+    ``weights_only=False`` (which would run code from an untrusted file)."""
+    text = str(exc).strip()
+    if size == 0:
+        return "the file is empty"
+    if isinstance(exc, EOFError) or not text:
+        return "the file ends early"
+    if isinstance(exc, OSError) or "zip archive" in text or "PytorchStreamReader" in text:
+        return f"its zip archive is incomplete or damaged: {type(exc).__name__}: {text.splitlines()[0].split('. ')[0][:120]}"
+    if "weights_only" in text or "Weights only load failed" in text:
+        return f"{type(exc).__name__}: it is not a torch.save file of tensors and plain containers"
+    return f"{type(exc).__name__}: {text.splitlines()[0][:160]}"
+
+
 def read_checkpoint(path: str, map_location=None, kind: str = "qirl-torch") -> dict:
     """The dict stored at ``path`` (``torch.load(weights_only=True)``).
 
@@ -109,8 +125,9 @@ def read_checkpoint(path: str, map_location=None, kind: str = "qirl-torch") -> d
     try:
         obj = torch.load(path, weights_only=True, map_location=map_location)
     except Exception as exc:
-        raise CheckpointError(f"{path!r} is not a {kind} checkpoint or is truncated "
-                              f"({type(exc).__name__}: {exc}){hint}") from exc
+        size = os.path.getsize(path)
+        raise CheckpointError(f"checkpoint {path!r} is truncated or not a qirl-torch checkpoint "
+                              f"(read as a {kind} checkpoint, {size} bytes: {_read_failure(exc, size)}){hint}") from exc
     if not isinstance(obj, dict):
         raise CheckpointError(f"{path!r} is not a {kind} checkpoint (it holds a {type(obj).__name__}, not a dict){hint}")
     return obj

@@ -253,3 +253,57 @@ def test_gymnasium_module_prefixed_id_needs_no_import():
             "env = gym.make('qirl_envs:qirl/GridNav-v0'); env.reset(seed=0); print(env.spec.max_episode_steps)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip().splitlines()[-1] == "1000"
+
+
+# -- 6. checkpoint read errors --------------------------------------------------------------------
+
+def _learner_loader(tmp_path):
+    from qirl_torch import Hyperparameters, TabularLearner, make_qirl
+
+    lr = TabularLearner(load_markov58(), make_qirl(), Hyperparameters.create(2), num_episodes=2)
+    path = str(tmp_path / "learner.pt")
+    lr.save_checkpoint(path)
+    return path, lr.load_checkpoint
+
+
+def _runner_loader(tmp_path):
+    from conftest import small_chain
+
+    from qirl_torch import Hyperparameters, QiRL
+    from qirl_torch.env_runner import EnvRunner
+
+    mdp = small_chain()
+    env = TabularEnv(mdp, 2, start_states=torch.zeros(2, dtype=torch.long), max_episode_steps=20, seed=0)
+    runner = EnvRunner(env, QiRL(), Hyperparameters.create(2), 3, state_key="observation", action_mask=mdp.action_mask)
+    path = str(tmp_path / "runner.pt")
+    runner.save_checkpoint(path)
+    return path, runner.load_checkpoint
+
+
+def _torchrl_loader(tmp_path):
+    from qirl_torch import QiRL
+    from qirl_torch.torchrl import LearnerTables, load_checkpoint, save_checkpoint
+
+    tables = LearnerTables(QiRL(), load_markov58().action_mask, num_learners=2)
+    path = str(tmp_path / "modules.pt")
+    save_checkpoint(path, {"tables": tables})
+    return path, lambda p: load_checkpoint(p, {"tables": tables})
+
+
+@pytest.mark.parametrize("damage", ["truncated", "random", "empty"])
+@pytest.mark.parametrize("make", [_learner_loader, _runner_loader, _torchrl_loader], ids=["learner", "env_runner", "torchrl"])
+def test_unreadable_checkpoints_say_truncated_or_not_a_checkpoint(tmp_path, make, damage):
+    import os
+    import re
+
+    from qirl_torch import CheckpointError
+
+    path, load = make(tmp_path)
+    data = open(path, "rb").read()
+    with open(path, "wb") as fh:
+        fh.write({"truncated": data[: len(data) // 2], "random": os.urandom(4096), "empty": b""}[damage])
+    with pytest.raises(CheckpointError, match=re.escape(repr(path)) + " is truncated or not a qirl-torch checkpoint") as err:
+        load(path)
+    message = str(err.value)
+    assert "weights_only=False" not in message and "Errno" not in message.split("(")[0]
+    assert len(message) < 400, message

@@ -193,7 +193,7 @@ def test_checkpoint_files_that_are_not_checkpoints(tmp_path):
         lr.load_checkpoint(path)
     with open(path, "wb") as fh:
         fh.write(b"garbage")
-    with pytest.raises(CheckpointError, match=rf"{path}.* is not a TabularLearner checkpoint or is truncated"):
+    with pytest.raises(CheckpointError, match=rf"{path}.* is truncated or not a qirl-torch checkpoint"):
         lr.load_checkpoint(path)
     with pytest.raises(FileNotFoundError, match="folder .* does not exist"):
         lr.save_checkpoint(str(tmp_path / "missing" / "ckpt.pt"))

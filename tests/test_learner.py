@@ -149,7 +149,7 @@ def test_checkpoint_errors(tmp_path):
     with pytest.raises(ValueError, match="expected"):
         other.load_checkpoint(str(path))
     path.write_bytes(path.read_bytes()[:100])
-    with pytest.raises(CheckpointError, match="is not a TabularLearner checkpoint or is truncated"):
+    with pytest.raises(CheckpointError, match="is truncated or not a qirl-torch checkpoint"):
         learner.load_checkpoint(str(path))
 
 

@@ -232,7 +232,7 @@ def test_checkpoint_errors_keep_previous(tmp_path):
     with open(path, "r+b") as fh:  # truncate the newest
         fh.truncate(size // 2)
     before = {k: v.clone() for k, v in tables.core_tables().items()}
-    with pytest.raises(CheckpointError, match=r"is not a .* checkpoint or is truncated.*previous checkpoint"):
+    with pytest.raises(CheckpointError, match=r"is truncated or not a qirl-torch checkpoint.*previous checkpoint"):
         load_checkpoint(path, mods)
     with open(path, "wb") as fh:
         fh.write(b"not a checkpoint at all")
