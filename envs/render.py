@@ -158,9 +158,9 @@ def _check_trajectories(trajectories, outcomes) -> tuple[list[np.ndarray], list[
     return trajs, outs
 
 
-def _marker(ax, x, y, kind: str, label: str | None = None):
+def _marker(ax, x, y, kind: str):
     m, c, ms = _STYLE[kind]
-    return ax.plot(x, y, m, color=c, ms=ms, mec="black", mew=0.8, ls="", label=label, zorder=4)
+    ax.plot(x, y, m, color=c, ms=ms, mec="black", mew=0.8, ls="", zorder=4)
 
 
 def draw_trajectories(
@@ -251,12 +251,10 @@ def draw_trajectories(
         ax.set_title(title, fontsize=11)
     ax.set_xticks([])
     ax.set_yticks([])
-    if not handles:
-        pass
-    elif legend == "below":
+    if handles and legend == "below":
         ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.01), ncol=len(handles) if len(handles) <= 5 else -(-len(handles) // 2),
                   fontsize=10, frameon=False, handletextpad=0.4, columnspacing=1.2)
-    elif legend == "inside":
+    elif handles and legend == "inside":
         ax.legend(handles=handles, loc="lower right", fontsize=9, framealpha=0.9)
     return handles
 
