@@ -17,11 +17,12 @@ most probable action; Q-learning: argmax Q) is evaluated on ``--eval-episodes`` 
 starts, not the paper's protocol; evaluation stays at the paper's start). ``--merge A.json B.json``
 only redraws one curves figure from runs at the same frames (e.g. one process per method).
 
-Writes, under ``--out`` (default ``outputs/corridor``), per noise factor f: ``corridor_room{r}_noise{f}.json``
-(every number), ``..._curves.png`` (greedy success and training success vs robot-steps per learner,
+Writes, under ``--out`` (default ``outputs/corridor``; PNGs under ``--figures``, default ``--out``),
+per noise factor f: ``corridor_room{r}_noise{f}.json`` (every number), ``..._curves.png`` (greedy success and training success vs robot-steps per learner,
 mean and 95 % bootstrap band over learners) and ``..._traj.png`` (greedy trajectories of the default
 QiRL learner with the median final success, legend start / goal room / path / collision), and
 prints what it wrote. ``--out docs/img`` regenerates the committed figures on purpose.
+``qirl reproduce fig9`` runs this script into a run directory; ``--quick`` is a smoke run (under a minute on 2 cores).
 
 Run from the repository root, e.g. ``OMP_NUM_THREADS=1 python examples/corridor.py --noise 1``.
 """
@@ -157,21 +158,27 @@ def draw_curves(path: str, out: dict, title: str) -> None:
     plt.close(fig)
 
 
-def main():
+def main(argv=None) -> list[str]:
+    """Train and evaluate (or ``--merge``); returns the paths written."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", default="outputs/corridor", help="folder for the PNGs and JSON")
+    parser.add_argument("--out", default="outputs/corridor", help="folder for the JSON (default outputs/corridor)")
+    parser.add_argument("--figures", default=None, help="folder for the PNGs (default: --out)")
+    parser.add_argument("--quick", action="store_true",
+                        help="smoke run: 2 learners x 32 robots, 32000 robot-steps, 2 checkpoints, 5/10 greedy episodes")
     parser.add_argument("--room", type=int, default=3, help="target room on the north side (paper's task: 3)")
-    parser.add_argument("--noise", type=float, nargs="+", default=[1.0], help="sensor-noise factors")
-    parser.add_argument("--methods", nargs="+", default=list(METHODS), choices=METHODS)
-    parser.add_argument("--learners", type=int, default=10)
-    parser.add_argument("--robots", type=int, default=128, help="robots per learner (one table)")
-    parser.add_argument("--steps", type=int, default=1_000_000, help="robot-steps per learner")
-    parser.add_argument("--checkpoints", type=int, default=10)
+    parser.add_argument("--noise", type=float, nargs="+", default=[1.0], help="sensor-noise factors (default 1)")
+    parser.add_argument("--methods", nargs="+", default=list(METHODS), choices=METHODS,
+                        help="any of " + ", ".join(METHODS) + " (default all)")
+    parser.add_argument("--learners", type=int, default=10, help="independent learners (seeds) per method (default 10)")
+    parser.add_argument("--robots", type=int, default=128, help="robots per learner (one table; default 128)")
+    parser.add_argument("--steps", type=int, default=1_000_000, help="robot-steps per learner (default 1e6)")
+    parser.add_argument("--checkpoints", type=int, default=10, help="greedy evaluations along training (default 10)")
     parser.add_argument("--eval-episodes", type=int, default=20, help="greedy episodes per learner at a checkpoint")
     parser.add_argument("--final-episodes", type=int, default=100, help="greedy episodes per learner at the end")
     parser.add_argument("--bearings", type=int, default=8, help="goal-bearing sectors of the discretiser")
-    parser.add_argument("--eta", type=float, default=0.1)
-    parser.add_argument("--epsilon", type=float, default=0.1)
+    parser.add_argument("--eta", type=float, default=0.1, help="learning rate (default 0.1)")
+    parser.add_argument("--epsilon", type=float, default=0.1,
+                        help="epsilon-greedy rate and judged-action's floor (default 0.1)")
     parser.add_argument("--temperature", type=float, default=1.0, help="Boltzmann temperature")
     parser.add_argument("--max-steps", type=int, default=400, help="episode time limit")
     parser.add_argument("--collision-reward", type=float, default=-100.0, help="paper: -100")
@@ -180,19 +187,23 @@ def main():
                              "(x 1-14 m, any heading: exploring starts); evaluation always from the paper's start")
     parser.add_argument("--merge", nargs="+", default=None, metavar="JSON",
                         help="only draw one curves figure (--out/--merge-name) from JSONs of runs at the same frames")
-    parser.add_argument("--merge-name", default="corridor_merged_curves.png")
-    args = parser.parse_args()
+    parser.add_argument("--merge-name", default="corridor_merged_curves.png", help="file name of the --merge figure")
+    args = parser.parse_args(argv)
+    if args.quick:
+        args.learners, args.robots, args.steps, args.checkpoints = 2, 32, 32_000, 2
+        args.eval_episodes, args.final_episodes = 5, 10
     torch.set_num_threads(1)
+    figures = args.figures or args.out
     os.makedirs(args.out, exist_ok=True)
+    os.makedirs(figures, exist_ok=True)
     if args.merge:
         runs = [json.load(open(p)) for p in args.merge]
         merged = {**runs[0], "methods": {k: v for r in runs for k, v in r["methods"].items()}}
         if any(r["frames"] != runs[0]["frames"] for r in runs):
             raise SystemExit("--merge: the runs have different frames")
-        path = os.path.join(args.out, args.merge_name)
+        path = os.path.join(figures, args.merge_name)
         draw_curves(path, merged, f"Office corridor, room north {runs[0]['room']}, sensor noise x{runs[0]['noise']:g}")
-        print("wrote", path)
-        return
+        return [path]
     plan = office_floor_plan(target_room=("north", args.room))
     disc = RangeDiscretizer(6, sectors=None, edges=(0.5, 1.5), bearing_sectors=args.bearings, sensor_angles=SENSOR_ANGLES)
     S, A, L, R = disc.num_states, 5, args.learners, args.robots
@@ -210,7 +221,7 @@ def main():
             train_plan = dataclasses.replace(plan, start=(7.5, plan.start[1], 0.0))
             train_params = dataclasses.replace(params, start_jitter=(6.5, 0.3, math.pi))
             tag += "_corridorstarts"
-        out = {"command": "python examples/corridor.py " + " ".join(os.sys.argv[1:]), "room": args.room, "noise": noise,
+        out = {"command": "python examples/corridor.py " + " ".join(os.sys.argv[1:] if argv is None else argv), "room": args.room, "noise": noise,
                "learners": L, "robots_per_learner": R, "frames": frames, "states": S, "machine": platform.processor() or platform.machine(),
                "torch": torch.__version__, "methods": {}}
         for name in args.methods:
@@ -250,7 +261,7 @@ def main():
         with open(path, "w") as f:
             json.dump(out, f)
         written.append(path)
-        path = os.path.join(args.out, tag + "_curves.png")
+        path = os.path.join(figures, tag + "_curves.png")
         draw_curves(path, out, f"Office corridor, room north {args.room}, sensor noise x{noise:g}")
         written.append(path)
         # trajectories of the default QiRL learner with the median final greedy success
@@ -261,13 +272,12 @@ def main():
         runs = rollouts(torch.tensor(m["greedy"][learner]), 12, 123, plan, params, disc)
         k = sum(o == "goal" for _, o in runs)
         c = sum(o == "collision" for _, o in runs)
-        path = os.path.join(args.out, tag + "_traj.png")
+        path = os.path.join(figures, tag + "_traj.png")
         draw_trajectories(path, plan, params, runs, f"{name}, learner {learner} (median), {frames[-1]} robot-steps, noise "
                           f"x{noise:g}: greedy, 12 episodes: {k} reached the room, {c} collided, {12 - k - c} timed out")
         written.append(path)
-    for p in written:
-        print("wrote", p)
+    return written
 
 
 if __name__ == "__main__":
-    main()
+    print("wrote:\n" + "\n".join("  " + p for p in main()))

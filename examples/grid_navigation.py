@@ -20,10 +20,13 @@ Parts (``--parts``):
 * ``reference``: a hand-written memoryless policy over the same 2048 states (:func:`bearing_follower`)
   on the fixed pairs and the held-out pairs: what this discretisation allows, without learning.
 
-Pictures and ``grid_navigation_<parts>.json`` go to ``--out`` (default ``outputs/grid_navigation``);
-``--out docs/img`` regenerates the documentation's figures. Results: docs/results-navigation.md.
+``grid_navigation_<parts>.json`` goes to ``--out`` (default ``outputs/grid_navigation``), the
+pictures to ``--figures`` (default ``--out``); ``--figures docs/img`` regenerates the
+documentation's figures. Results: docs/results-navigation.md. ``qirl reproduce fig6`` / ``fig7``
+runs this script into a run directory.
 
-Run from the repository root: ``OMP_NUM_THREADS=1 python examples/grid_navigation.py [--quick]``.
+Run from the repository root: ``OMP_NUM_THREADS=1 python examples/grid_navigation.py [--quick]``
+(``--quick``: all four parts in about 4 minutes on 2 cores; ``--parts fig7 --quick`` about 50 s).
 """
 
 from __future__ import annotations
@@ -291,7 +294,7 @@ def fig6(args, written) -> dict:
         fig.suptitle(f"Fig. 6 analogue, obstacle avoidance, {map_name} map: mean of {L} seeds, 95 % bootstrap bands",
                      fontsize=10)
         fig.tight_layout()
-        save(fig, os.path.join(args.out, f"gridnav_fig6_{map_name}.png"), written)
+        save(fig, os.path.join(args.figures, f"gridnav_fig6_{map_name}.png"), written)
     return out
 
 
@@ -390,7 +393,7 @@ def fig7(args, written) -> dict:
         fig_c.suptitle(f"Fig. 7 setting, {map_name} map, start {start} -> goal {goal}: mean of {L} seeds, 95 % "
                        "bootstrap bands", fontsize=10)
         fig_c.tight_layout()
-        save(fig_c, os.path.join(args.out, f"gridnav_fig7_{map_name}_curves.png"), written)
+        save(fig_c, os.path.join(args.figures, f"gridnav_fig7_{map_name}_curves.png"), written)
         handles, labels = ax_t.flat[0].get_legend_handles_labels()
         for ax in ax_t.flat[1:]:
             h, lab = ax.get_legend_handles_labels()
@@ -401,7 +404,7 @@ def fig7(args, written) -> dict:
         fig_t.legend(handles, labels, loc="lower center", ncol=4, fontsize=9)
         fig_t.suptitle(f"Fig. 7 analogue, {map_name} map, after {T:.0e} frames", fontsize=11)
         fig_t.tight_layout(rect=(0, 0.04, 1, 0.97))
-        save(fig_t, os.path.join(args.out, f"gridnav_fig7_{map_name}.png"), written)
+        save(fig_t, os.path.join(args.figures, f"gridnav_fig7_{map_name}.png"), written)
     return out
 
 
@@ -476,7 +479,7 @@ def random_pairs(args, written) -> dict:
     axes[0].legend(fontsize=8)
     fig.suptitle(f"Random starts and goals: mean of {L} seeds, 95 % bootstrap bands", fontsize=10)
     fig.tight_layout()
-    save(fig, os.path.join(args.out, "gridnav_random_pairs.png"), written)
+    save(fig, os.path.join(args.figures, "gridnav_random_pairs.png"), written)
     return out
 
 
@@ -524,17 +527,24 @@ def reference(args, written) -> dict:
                    f"bearing follower (hand-written), {map_name} map: {r['fixed_steps']} steps")
         ax.legend(fontsize=8, loc="lower left")
         fig.tight_layout()
-        save(fig, os.path.join(args.out, f"gridnav_reference_{map_name}.png"), written)
+        save(fig, os.path.join(args.figures, f"gridnav_reference_{map_name}.png"), written)
     return out
 
 
-def main():
+def main(argv=None) -> list[str]:
+    """Run the chosen parts; returns the paths written."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--parts", nargs="+", default=["fig6", "fig7", "random", "reference"],
-                        choices=["fig6", "fig7", "random", "reference"])
-    parser.add_argument("--out", default="outputs/grid_navigation", help="folder for the PNGs and the JSON")
-    parser.add_argument("--methods", nargs="+", default=list(METHODS), choices=METHODS)
-    parser.add_argument("--quick", action="store_true", help="small budgets (about a minute)")
+                        choices=["fig6", "fig7", "random", "reference"],
+                        help="fig6 (obstacle avoidance), fig7 (fixed start and goal), random (random pairs), "
+                             "reference (hand-written policy); default all")
+    parser.add_argument("--out", default="outputs/grid_navigation", help="folder for the JSON")
+    parser.add_argument("--figures", default=None, help="folder for the PNGs (default: --out)")
+    parser.add_argument("--methods", nargs="+", default=list(METHODS), choices=METHODS,
+                        help="any of " + ", ".join(METHODS) + " (default all)")
+    parser.add_argument("--quick", action="store_true",
+                        help="frames 1e5 (fig6, fig7), 2e5 (random), 5 greedy evaluations: all parts in about "
+                             "4 minutes on 2 cores, fig7 alone about 50 s")
     parser.add_argument("--seeds", type=int, default=10, help="learners (seeds) per method")
     parser.add_argument("--eta", type=float, default=0.1, help="learning rate (the paper: 0.01)")
     parser.add_argument("--epsilon", type=float, default=0.1, help="epsilon (epsilon-greedy; judged-action's floor)")
@@ -545,12 +555,14 @@ def main():
     parser.add_argument("--wander-limit", type=int, default=10_000, help="time limit of a wander episode")
     parser.add_argument("--nav-limit", type=int, default=1000, help="time limit of a navigation episode")
     parser.add_argument("--checkpoints", type=int, default=20, help="greedy evaluations along training")
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
+    args.figures = args.figures or args.out
     if args.quick:
         args.wander_steps, args.nav_steps, args.random_steps, args.checkpoints = 1e5, 1e5, 2e5, 5
     args.wander_steps, args.nav_steps, args.random_steps = int(args.wander_steps), int(args.nav_steps), int(args.random_steps)
     torch.set_num_threads(1)
     os.makedirs(args.out, exist_ok=True)
+    os.makedirs(args.figures, exist_ok=True)
     written = []
     t0 = time.perf_counter()
     results = {"args": vars(args), "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
@@ -563,10 +575,9 @@ def main():
     with open(path, "w") as f:
         json.dump(results, f, indent=1)
     written.append(path)
-    print(f"total wall time {results['wall_s']:.0f} s; wrote:")
-    for p in written:
-        print("  " + p)
+    print(f"total wall time {results['wall_s']:.0f} s")
+    return written
 
 
 if __name__ == "__main__":
-    main()
+    print("wrote:\n" + "\n".join("  " + p for p in main()))

@@ -5,8 +5,11 @@ Prints a table (episode at which the greedy path settles on the shortest path, f
 and saves a plot: steps per episode vs episode from each start (Fig. 3 analogue) and the fraction
 of learners whose greedy path is the shortest vs the learning rate (Fig. 4 analogue).
 
-    python examples/markov58.py --quick          # about 10 s on 2 CPU cores (native backend)
+    python examples/markov58.py --quick          # about 8 s on 2 CPU cores (native backend)
     python examples/markov58.py                  # the paper's scale: 12 rates x 4 starts x 100 seeds (~150 s)
+
+Writes markov58.json to --out and markov58.png to --figures (default: both outputs/markov58) and
+lists them; ``qirl reproduce fig3`` / ``fig4`` runs this script into a run directory.
 
 Definitions (greedy path, settled, ...) are in qirl_torch/evaluation.py; results and their reading
 are in docs/results-markov58.md.
@@ -31,19 +34,28 @@ from qirl_torch.configs import make_qirl  # noqa: E402
 from qirl_torch.study import run_study  # noqa: E402
 
 START_NAMES = {s: f"S{s + 1}" for s in MARKOV58_STARTS}
+METHODS = ("qirl-paper", "qirl-matched", "td", "q")
 
 
-def parse_args():
+def parse_args(argv=None):
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--quick", action="store_true", help="3 learning rates x 4 starts x 10 seeds, 600 episodes")
     p.add_argument("--episodes", type=int, default=None, help="episodes per learner (default 3000; quick 600)")
     p.add_argument("--seeds", type=int, default=None, help="seeds per setting (default 100; quick 10)")
-    p.add_argument("--methods", default="qirl-paper,qirl-matched,td,q", help="comma-separated subset")
-    p.add_argument("--out", default="outputs/markov58", help="folder for the PNG and JSON")
-    p.add_argument("--threads", type=int, default=max(1, torch.get_num_threads()))
+    p.add_argument("--methods", default=",".join(METHODS),
+                   help="comma-separated subset of qirl-paper (the paper's rule), qirl-matched (phase-matched), "
+                        "td (TD(0) control, epsilon-greedy), q (Q-learning, epsilon-greedy); default all")
+    p.add_argument("--out", default="outputs/markov58", help="folder for the JSON (default outputs/markov58)")
+    p.add_argument("--figures", default=None, help="folder for the PNG (default: --out)")
+    p.add_argument("--threads", type=int, default=max(1, torch.get_num_threads()),
+                   help="torch threads (default: torch's default here)")
     p.add_argument("--max-episode-steps", type=int, default=100,
                    help="time limit per episode (truncation); the shortest paths are 8-15 steps")
-    return p.parse_args()
+    args = p.parse_args(argv)
+    bad = [m for m in args.methods.split(",") if m not in METHODS]
+    if bad:
+        p.error(f"--methods: unknown {', '.join(bad)}; choose from {', '.join(METHODS)}")
+    return args
 
 
 def make_algorithm(name, mdp):
@@ -58,14 +70,17 @@ def make_algorithm(name, mdp):
     raise ValueError(f"unknown method {name!r}")
 
 
-def main():
-    args = parse_args()
+def main(argv=None) -> list[str]:
+    """Run the study; returns the paths written."""
+    args = parse_args(argv)
     torch.set_num_threads(args.threads)
     episodes = args.episodes or (600 if args.quick else 3000)
     seeds = args.seeds or (10 if args.quick else 100)
     etas = [0.01, 0.05, 0.12] if args.quick else [round(0.01 * i, 2) for i in range(1, 13)]
     methods = args.methods.split(",")
+    figures = args.figures or args.out
     os.makedirs(args.out, exist_ok=True)
+    os.makedirs(figures, exist_ok=True)
 
     mdp = load_markov58()
     # One batch per method: eta x start x seed (last axis fastest). gamma = 0.99, V = 0 (paper).
@@ -80,7 +95,7 @@ def main():
         res = run_study(mdp, make_algorithm(name, mdp), hp, episodes, max_episode_steps=args.max_episode_steps,
                         eval_every=100)
         results[name] = res
-        print(f"  {name:13s} {res.seconds:7.1f} s, {res.total_steps} lockstep steps")
+        print(f"  {name:13s} {res.seconds:7.1f} s, {res.total_steps} lockstep steps", flush=True)
 
     # ---- table -------------------------------------------------------------------------------
     summary = {}
@@ -126,13 +141,15 @@ def main():
            ylabel="fraction with shortest greedy path", ylim=(-0.05, 1.05))
     ax.legend(fontsize=7)
     fig.tight_layout()
-    png = os.path.join(args.out, "markov58.png")
+    png = os.path.join(figures, "markov58.png")
     fig.savefig(png, dpi=110)
-    with open(os.path.join(args.out, "markov58.json"), "w") as fh:
-        json.dump({"episodes": episodes, "seeds": seeds, "etas": etas, "summary": summary,
+    plt.close(fig)
+    path = os.path.join(args.out, "markov58.json")
+    with open(path, "w") as fh:
+        json.dump({"args": vars(args), "episodes": episodes, "seeds": seeds, "etas": etas, "summary": summary,
                    "seconds": {n: r.seconds for n, r in results.items()}}, fh, indent=1)
-    print(f"\nsaved {png} and markov58.json")
+    return [png, path]
 
 
 if __name__ == "__main__":
-    main()
+    print("\nwrote:\n" + "\n".join("  " + p for p in main()))

@@ -1,6 +1,6 @@
 """Robustness study: QiRL configurations vs TD(0) and Q-learning over graphs, starts, rates and seeds.
 
-Issue 6 / Sec. IV-B of Dong et al. 2012. For each graph (the 58-state reconstruction and random
+The paper's robustness claim (Dong et al. 2012, Sec. IV-B), measured. For each graph (the 58-state reconstruction and random
 graphs with the same properties) and each method, ALL settings run as one batched learner:
 learning rates x start states x seeds. Metrics (definitions in qirl_torch/evaluation.py):
 
@@ -12,10 +12,11 @@ learning rates x start states x seeds. Metrics (definitions in qirl_torch/evalua
 Summaries: interquartile mean (IQM) with 95% stratified percentile-bootstrap CIs (scipy), strata =
 graphs; proportions with Wilson intervals.
 
-    python examples/robustness_study.py --quick      # about 10 s on 2 CPU cores (native backend)
+    python examples/robustness_study.py --quick      # about 20 s on 2 CPU cores (native backend)
     python examples/robustness_study.py              # 1 + 20 graphs, 12 rates, 4 starts, 100 seeds
 
-Writes outputs/robustness/{results.json, *.png}; docs/results-robustness.md reads them.
+Writes results.json to --out and robustness.png, robustness_by_start.png to --figures (default:
+both outputs/robustness) and lists them; docs/results-robustness.md reads them.
 """
 
 from __future__ import annotations
@@ -42,20 +43,28 @@ QIRL_METHODS = CONFIGURATIONS
 BASELINES = ("td-egreedy", "td-boltzmann", "q-egreedy", "q-boltzmann")
 
 
-def parse_args():
+def parse_args(argv=None):
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--quick", action="store_true", help="markov58 + 1 random graph, 2 rates, 8 seeds, 400 episodes")
     p.add_argument("--graphs", type=int, default=None, help="random graphs besides markov58 (default 20)")
     p.add_argument("--seeds", type=int, default=None, help="seeds per setting (default 100)")
     p.add_argument("--episodes", type=int, default=None, help="episodes per run (default 2000)")
     p.add_argument("--etas", default=None, help="comma-separated learning rates (default 0.01..0.12)")
-    p.add_argument("--methods", default=",".join(QIRL_METHODS + BASELINES))
-    p.add_argument("--epsilon", type=float, default=0.1)
-    p.add_argument("--temperature", type=float, default=1.0)
+    p.add_argument("--methods", default=",".join(QIRL_METHODS + BASELINES),
+                   help="comma-separated; QiRL configurations " + ", ".join(QIRL_METHODS) + "; baselines "
+                        + ", ".join(BASELINES) + " (default all)")
+    p.add_argument("--epsilon", type=float, default=0.1, help="epsilon of the epsilon-greedy baselines and the "
+                                                              "judged configurations' floor (default 0.1)")
+    p.add_argument("--temperature", type=float, default=1.0, help="Boltzmann temperature (default 1)")
     p.add_argument("--max-episode-steps", type=int, default=100,
                    help="time limit per episode (truncation); shortest paths are 6-15 steps")
-    p.add_argument("--out", default="outputs/robustness")
-    return p.parse_args()
+    p.add_argument("--out", default="outputs/robustness", help="folder for results.json (default outputs/robustness)")
+    p.add_argument("--figures", default=None, help="folder for the PNGs (default: --out)")
+    args = p.parse_args(argv)
+    bad = [m for m in args.methods.split(",") if m not in QIRL_METHODS + BASELINES]
+    if bad:
+        p.error(f"--methods: unknown {', '.join(bad)}; choose from {', '.join(QIRL_METHODS + BASELINES)}")
+    return args
 
 
 def make_algorithm(name, mdp):
@@ -66,8 +75,9 @@ def make_algorithm(name, mdp):
     return TDControl(mdp, selection) if kind == "td" else QLearning(mdp.action_mask, selection)
 
 
-def main():
-    args = parse_args()
+def main(argv=None) -> list[str]:
+    """Run the study; returns the paths written."""
+    args = parse_args(argv)
     torch.set_num_threads(max(1, torch.get_num_threads()))
     n_graphs = args.graphs if args.graphs is not None else (1 if args.quick else 20)
     seeds = args.seeds or (8 if args.quick else 100)
@@ -75,7 +85,9 @@ def main():
     etas = [float(e) for e in args.etas.split(",")] if args.etas else \
         ([0.03, 0.12] if args.quick else [round(0.01 * i, 2) for i in range(1, 13)])
     methods = args.methods.split(",")
+    figures = args.figures or args.out
     os.makedirs(args.out, exist_ok=True)
+    os.makedirs(figures, exist_ok=True)
     graphs = [("markov58", load_markov58())] + [
         (f"random-{g}", random_chain_graph(58, seed=1000 + g, starts=MARKOV58_STARTS, goal=MARKOV58_GOAL))
         for g in range(n_graphs)]
@@ -100,7 +112,8 @@ def main():
                 "steps": res.steps.reshape(*shape, -1).float().numpy(),
                 "shortest": res.shortest.reshape(shape).numpy(),
             }
-            print(f"  {gname:10s} {m:15s} {res.seconds:7.1f} s  P(optimal) = {res.final_optimal.float().mean():.2f}")
+            print(f"  {gname:10s} {m:15s} {res.seconds:7.1f} s  P(optimal) = {res.final_optimal.float().mean():.2f}",
+                  flush=True)
     seconds = time.perf_counter() - t_start
     grid = res.episode_grid.numpy()
 
@@ -138,7 +151,8 @@ def main():
                                                    for d in per_graph.values()]))
         summary["methods"][m] = entry
 
-    with open(os.path.join(args.out, "results.json"), "w") as fh:
+    written = [os.path.join(args.out, "results.json")]
+    with open(written[0], "w") as fh:
         json.dump(summary, fh, indent=1)
 
     # ---- table ---------------------------------------------------------------------------------
@@ -191,7 +205,9 @@ def main():
     for ax in axes:
         ax.legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(os.path.join(args.out, "robustness.png"), dpi=110)
+    written.append(os.path.join(figures, "robustness.png"))
+    fig.savefig(written[-1], dpi=110)
+    plt.close(fig)
 
     fig, axes = plt.subplots(1, len(MARKOV58_STARTS), figsize=(18, 4), sharey=True)
     for j, s in enumerate(summary["config"]["starts"]):
@@ -202,9 +218,11 @@ def main():
     axes[0].set_ylabel("P(greedy path is shortest)")
     axes[-1].legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(os.path.join(args.out, "robustness_by_start.png"), dpi=110)
-    print(f"saved {args.out}/results.json, robustness.png, robustness_by_start.png")
+    written.append(os.path.join(figures, "robustness_by_start.png"))
+    fig.savefig(written[-1], dpi=110)
+    plt.close(fig)
+    return written
 
 
 if __name__ == "__main__":
-    main()
+    print("\nwrote:\n" + "\n".join("  " + p for p in main()))

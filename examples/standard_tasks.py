@@ -1,4 +1,4 @@
-"""Standard tabular tasks: every QiRL configuration against TD(0) and Q-learning (issue 12).
+"""Standard tabular tasks: every QiRL configuration against TD(0) and Q-learning.
 
 Gymnasium's toy_text tasks, converted to ``TabularMDP`` (``mdp_from_gymnasium``; Taxi needs the
 per-transition termination form): Taxi-v4, CliffWalking-v1, FrozenLake-v1 4x4 and 8x8, slippery
@@ -13,10 +13,11 @@ the optimum (``value_iteration``). Reported per task, method and eta:
 * a learning curve of "within 10 %" against episodes.
 Proportions come with 95 % Wilson intervals over the learners (seeds).
 
-    python examples/standard_tasks.py --quick                     # a smoke run, under a minute
+    python examples/standard_tasks.py --quick                     # a smoke run, about 25 s on 2 cores
     python examples/standard_tasks.py --tasks cliff taxi --seeds 30
 
-Writes outputs/standard_tasks/{results.json, curves_<task>.png} and says so.
+Writes results.json and tables.md to --out, curves_<task>.png to --figures (default both
+outputs/standard_tasks) and lists them; ``qirl reproduce standard-tasks`` runs it into a run directory.
 """
 
 from __future__ import annotations
@@ -182,33 +183,44 @@ def markdown_tables(results: dict) -> str:
     return "\n".join(out)
 
 
-def main():
+def main(argv=None) -> list[str]:
+    """Run the study (or ``--report``); returns the paths written."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--tasks", nargs="+", default=list(TASKS), choices=list(TASKS))
-    ap.add_argument("--methods", nargs="+", default=list(CONFIGURATIONS) + list(BASELINES))
-    ap.add_argument("--etas", nargs="+", type=float, default=list(ETAS))
-    ap.add_argument("--seeds", type=int, default=30)
+    ap.add_argument("--tasks", nargs="+", default=list(TASKS), choices=list(TASKS),
+                    help="any of " + ", ".join(f"{k} ({v[0]} {v[1] or ''})".replace(" )", ")") for k, v in TASKS.items())
+                    + " (default all)")
+    ap.add_argument("--methods", nargs="+", default=list(CONFIGURATIONS) + list(BASELINES),
+                    choices=list(CONFIGURATIONS) + list(BASELINES), metavar="METHOD",
+                    help="any of " + ", ".join(list(CONFIGURATIONS) + list(BASELINES)) + " (default all)")
+    ap.add_argument("--etas", nargs="+", type=float, default=list(ETAS),
+                    help="learning rates (default " + " ".join(map(str, ETAS)) + ")")
+    ap.add_argument("--seeds", type=int, default=30, help="learners per task, method and eta (default 30)")
     ap.add_argument("--episodes-scale", type=float, default=1.0, help="multiply every task's episode budget")
     ap.add_argument("--segment", type=int, default=2000, help="lockstep steps between curve evaluations")
     ap.add_argument("--quick", action="store_true", help="two tasks, three methods, 4 seeds, 10 %% of the episodes")
-    ap.add_argument("--out", default=os.path.join("outputs", "standard_tasks"))
+    ap.add_argument("--out", default=os.path.join("outputs", "standard_tasks"),
+                    help="folder for results.json and tables.md (default outputs/standard_tasks)")
+    ap.add_argument("--figures", default=None, help="folder for the PNGs (default: --out)")
     ap.add_argument("--report", metavar="RESULTS_JSON",
-                    help="only redraw the curves and rewrite tables.md from an earlier results.json")
-    args = ap.parse_args()
+                    help="only redraw the curves and rewrite tables.md from an earlier results.json (next to it)")
+    args = ap.parse_args(argv)
+    written = []
     if args.report:
         with open(args.report) as fh:
             results = json.load(fh)["results"]
+        folder = os.path.dirname(args.report)
         for task, res in results.items():
-            print(f"wrote {plot_curves(task, res['runs'], os.path.dirname(args.report))}")
-        path = os.path.join(os.path.dirname(args.report), "tables.md")
+            written.append(plot_curves(task, res["runs"], args.figures or folder))
+        path = os.path.join(folder, "tables.md")
         with open(path, "w") as fh:
             fh.write(markdown_tables(results))
-        print(f"wrote {path}")
-        return
+        return written + [path]
     if args.quick:
         args.tasks, args.methods, args.seeds, args.etas, args.episodes_scale = (
             ["cliff", "fl4"], ["matched+shrink", "judged", "q-epsilon"], 4, [0.1, 0.5], 0.1)
+    figures = args.figures or args.out
     os.makedirs(args.out, exist_ok=True)
+    os.makedirs(figures, exist_ok=True)
     results = {}
     for task in args.tasks:
         mdp, starts_p, episodes, max_steps = load_task(task)
@@ -220,17 +232,16 @@ def main():
             print(f"{task:6s} {method:15s} optimal {np.mean(r['optimal']):.3f} within10% {np.mean(r['close']):.3f} "
                   f"({r['backend']}, {r['seconds']:.1f} s)", flush=True)
         results[task] = dict(episodes=episodes, max_steps=max_steps, runs=runs, summary=summarise(runs, args.etas))
-        path = plot_curves(task, runs, args.out)
-        print(f"wrote {path}")
+        written.append(plot_curves(task, runs, figures))
     path = os.path.join(args.out, "results.json")
     with open(path, "w") as fh:
         json.dump(dict(args=vars(args), gamma=GAMMA, results=results), fh)
-    print(f"wrote {path}")
+    written.append(path)
     path = os.path.join(args.out, "tables.md")
     with open(path, "w") as fh:
         fh.write(markdown_tables(results))
-    print(f"wrote {path}")
+    return written + [path]
 
 
 if __name__ == "__main__":
-    main()
+    print("wrote:\n" + "\n".join("  " + p for p in main()))

@@ -50,7 +50,16 @@ def main(argv=None) -> int:
     """Entry point of the ``qirl`` console script; returns the exit code."""
     os.environ.setdefault("RL_LOGGING_LEVEL", "WARNING")  # TorchRL's import-time info lines
     parser = build_parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
+    extra = []
+    if "--" in argv:  # `qirl reproduce TARGET -- ARGS`: ARGS go to the example script
+        cut = argv.index("--")
+        argv, extra = argv[:cut], argv[cut + 1:]
     args = parser.parse_args(argv)
+    if extra:
+        if args.command != "reproduce":
+            parser.exit(2, f"qirl: error: arguments after -- are for `qirl reproduce` only, got {extra}\n")
+        args.extra = extra
     if args.command is None:
         parser.print_help()
         return 2

@@ -47,7 +47,7 @@ def _description() -> str:
         lines.append(f"  {'':15s}   python examples/{module}.py {' '.join(full)}   # {FULL_TIMES[t]}; {page}")
         lines.append(f"  {'':15s}   --quick: {' '.join(quick)}")
     lines += ["", "Examples:", "  qirl reproduce fig4 --quick", "  qirl reproduce fig7 --quick --out /tmp/runs",
-              "  qirl reproduce fig7 -- --seeds 5      # extra arguments after -- go to the example"]
+              "  qirl reproduce fig7 -- --seeds 5      # arguments after -- go to the example script"]
     return "\n".join(lines)
 
 
@@ -58,9 +58,7 @@ def add_parser(sub) -> None:
     p.add_argument("--quick", action="store_true", help="small budgets (a smoke run, see above)")
     p.add_argument("--out", default="outputs", help="parent folder of the run directory (default outputs)")
     p.add_argument("--name", default=None, help="run name (default TARGET or TARGET-quick)")
-    p.add_argument("extra", nargs=argparse.REMAINDER, metavar="-- ARGS",
-                   help="more arguments for the example script (after --)")
-    p.set_defaults(func=main)
+    p.set_defaults(func=main, extra=[])
 
 
 def example_argv(target: str, quick: bool, run_path: str, extra=()) -> tuple[str, list[str]]:
@@ -78,9 +76,7 @@ def example_argv(target: str, quick: bool, run_path: str, extra=()) -> tuple[str
 def main(args) -> int:
     from ..run_dir import RunDir
 
-    extra = list(args.extra or [])
-    if extra[:1] == ["--"]:
-        extra = extra[1:]
+    extra = list(args.extra or [])  # what followed "--" on the command line (qirl_torch.cli.main)
     if args.target not in TARGETS:
         raise UsageError(f"unknown target {args.target!r}; choose from {', '.join(TARGETS)}")
     run = RunDir.create(args.name or (args.target + ("-quick" if args.quick else "")), args.out)
