@@ -38,13 +38,20 @@ markdown_extensions:
   - pymdownx.inlinehilite
   - pymdownx.details
 
-# Every link between pages and to images must resolve (warnings are errors under --strict);
-# these are mkdocs' defaults, written out so that a relaxed default elsewhere cannot hide one.
+# Link checks, stricter than mkdocs' defaults (which report most of these as info only): with
+# --strict each is an error. A page left out of the nav, a link or image whose file is not in
+# docs/ (e.g. ../examples/x.py: write such paths as code, `examples/x.py`), an #anchor that no
+# heading defines, an absolute /path, a link mkdocs cannot interpret.
 validation:
-  omitted_files: warn
-  absolute_links: warn
-  unrecognized_links: warn
-  anchors: warn
+  nav:
+    omitted_files: warn
+    not_found: warn
+    absolute_links: warn
+  links:
+    not_found: warn
+    anchors: warn
+    absolute_links: warn
+    unrecognized_links: warn
 
 plugins:
   - search
