@@ -26,7 +26,29 @@ from .judged import JudgedQiRL
 from .qirl import QiRL
 from .schedules import GroverCap, MaxClamp, PaperSchedule, TruncatedSchedule, optimal_grover_iterations
 
+
+def _version() -> str:
+    """The installed distribution's version; in a source tree that is not installed, pyproject.toml's."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("qirl-torch")
+    except PackageNotFoundError:
+        import os
+        import tomllib
+
+        pyproject = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "pyproject.toml")
+        try:
+            with open(pyproject, "rb") as fh:
+                return tomllib.load(fh)["project"]["version"] + "+source"
+        except (OSError, KeyError, tomllib.TOMLDecodeError):
+            return "0+unknown"
+
+
+__version__ = _version()
+
 __all__ = [
+    "__version__",
     "CONFIGURATIONS",
     "CheckpointError",
     "DEFAULT_CONFIGURATION",

@@ -307,3 +307,35 @@ def test_unreadable_checkpoints_say_truncated_or_not_a_checkpoint(tmp_path, make
     message = str(err.value)
     assert "weights_only=False" not in message and "Errno" not in message.split("(")[0]
     assert len(message) < 400, message
+
+
+# -- 7. __version__ -------------------------------------------------------------------------------
+
+def test_version_is_the_distributions_and_import_stays_light():
+    import importlib.metadata
+    import subprocess
+    import sys
+    import tomllib
+    from pathlib import Path
+
+    import qirl_torch
+
+    assert qirl_torch.__version__ == importlib.metadata.version("qirl-torch")
+    pyproject = Path(qirl_torch.__file__).resolve().parents[1] / "pyproject.toml"
+    if pyproject.exists():
+        assert qirl_torch.__version__ == tomllib.loads(pyproject.read_text())["project"]["version"]
+    code = "import sys, qirl_torch; print(qirl_torch.__version__, 'torchrl' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
+    assert out == [qirl_torch.__version__, "False"]
+
+
+def test_version_fallback_in_an_uninstalled_source_tree(monkeypatch):
+    import importlib.metadata
+
+    import qirl_torch
+
+    def missing(name):
+        raise importlib.metadata.PackageNotFoundError(name)
+
+    monkeypatch.setattr(importlib.metadata, "version", missing)
+    assert qirl_torch._version() in (importlib.metadata.distribution("qirl-torch").version + "+source", "0+unknown")
