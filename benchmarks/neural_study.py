@@ -44,7 +44,7 @@ from torch import nn
 FRAMES = 100_000
 N_ENVS, STEPS = 8, 128            # 1024 frames per batch
 EPOCHS, MINIBATCHES = 4, 4
-SEARCH_SEEDS = (100, 101, 102)
+SEARCH_SEEDS = (100, 101)  # a third seed (102) was dropped for time after 1 run; that run is kept, unused
 FINAL_SEEDS = tuple(range(1000, 1010))
 GRID = {  # fixed before the search: lr x method knob
     "qirl": [{"lr": lr, "k": k} for lr in (5e-4, 2e-3) for k in (0.5, 2.0)],
@@ -239,7 +239,8 @@ def best_settings(rows: list[dict]) -> dict:
     for m in METHODS:
         scores = []
         for s in GRID[m]:
-            vals = [r["final_return"] for r in rows if r["stage"] == "search" and r["method"] == m and r["setting"] == s]
+            vals = [r["final_return"] for r in rows if r["stage"] == "search" and r["method"] == m
+                    and r["setting"] == s and r["seed"] in SEARCH_SEEDS]
             if len(vals) == len(SEARCH_SEEDS):
                 scores.append((float(np.mean(vals)), s))
         if len(scores) == len(GRID[m]):
@@ -270,7 +271,11 @@ def main(argv=None) -> None:
     if a.stage == "report":
         from neural_study_report import report  # noqa: E402  (benchmarks/ on sys.path)
 
-        report(load(a.out), a.out)
+        rows = load(a.out)
+        used = [r for r in rows if r["stage"] != "search" or r["seed"] in SEARCH_SEEDS]
+        if len(used) < len(rows):
+            print(f"({len(rows) - len(used)} search run(s) on seeds outside {SEARCH_SEEDS} left out)")
+        report(used, a.out)
         return
     methods = [m for m in a.methods.split(",") if m]
     for m in methods:
