@@ -122,12 +122,13 @@ class FixedPairWorld(GridWorld):
         return u
 
 
-def make_runner(name, map_name, task, L, steps, args, disc, pair=None, env_seed=0):
-    """A NavRunner of ``L`` one-robot learners; ``pair`` = (start, goal) fixes every episode's cells."""
+def make_runner(name, map_name, task, L, steps, args, disc, pair=None, env_seed=0, world=None):
+    """A NavRunner of ``L`` one-robot learners; ``pair`` = (start, goal) fixes every episode's cells
+    (``world``: that pair's :class:`FixedPairWorld`, if already built: its range tables take a while)."""
     params = GridParams(task=task, max_steps=args.wander_limit if task == "wander" else args.nav_limit)
     env = GridNavEnv(L, map_name, params=params, seed=env_seed)
     if pair is not None:
-        env.core = FixedPairWorld(map_name, params, *pair)
+        env.core = world if world is not None else FixedPairWorld(map_name, params, *pair)
     episodes = steps // 2 + 100 if task == "wander" else steps // 20 + 100
     runner = NavRunner(env, algorithm(name, disc.num_states), hyperparameters(name, L, args), episodes, disc)
     if pair is not None:
@@ -335,7 +336,7 @@ def fig7(args, written) -> dict:
         fig_t, ax_t = plt.subplots(2, 2, figsize=(12, 8.6))
         for mi, name in enumerate(args.methods):
             t0 = time.perf_counter()
-            runner = make_runner(name, map_name, "navigation", L, T, args, disc, pair=(start, goal))
+            runner = make_runner(name, map_name, "navigation", L, T, args, disc, pair=(start, goal), world=world)
             x, greedy_curve = [], []
             for c in range(checks):
                 runner.run(max_steps=T // checks)

@@ -20,7 +20,7 @@ TARGETS = {
                    "docs/results-robustness.md", "configurations x 21 graphs x 12 rates x 4 starts x 100 seeds"),
     "fig6": ("grid_navigation", ["--parts", "fig6"], ["--parts", "fig6", "--quick", "--seeds", "4"],
              "docs/results-navigation.md", "grid world obstacle avoidance, four methods, both maps"),
-    "fig7": ("grid_navigation", ["--parts", "fig7"], ["--parts", "fig7", "--quick", "--seeds", "4"],
+    "fig7": ("grid_navigation", ["--parts", "fig7"], ["--parts", "fig7", "--quick", "--seeds", "4", "--nav-steps", "3e4", "--nav-limit", "300", "--checkpoints", "2"],
              "docs/results-navigation.md", "grid world goal navigation from a fixed start, four methods, both maps"),
     "fig9": ("corridor", ["--room", "3", "--noise", "1", "--checkpoints", "8"], ["--quick"],
              "docs/results-navigation-corridor.md", "office corridor robot, room north 3, four methods"),
