@@ -40,10 +40,10 @@ def scripted_actions(pose: torch.Tensor, door_x: float, corridor_y: float, room_
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--room", type=int, default=3)
-    parser.add_argument("--noise", type=float, default=1.0)
-    parser.add_argument("--bearings", type=int, default=8)
-    parser.add_argument("--episodes", type=int, default=2000)
+    parser.add_argument("--room", type=int, default=3, help="target room on the north side, 0-4 (default 3, the paper's)")
+    parser.add_argument("--noise", type=float, default=1.0, help="sensor-noise factor (default 1)")
+    parser.add_argument("--bearings", type=int, default=8, help="goal-bearing sectors of the discretiser (default 8)")
+    parser.add_argument("--episodes", type=int, default=2000, help="episodes of the scripted controller (default 2000)")
     args = parser.parse_args()
     torch.set_num_threads(1)
     plan = office_floor_plan(target_room=("north", args.room))

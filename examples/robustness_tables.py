@@ -101,9 +101,10 @@ def figure(merged: dict, path: str) -> None:
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("results", nargs="+", help="results.json files of examples/robustness_study.py, merged in order")
-    ap.add_argument("--out", default=os.path.join("outputs", "robustness_tables.md"))
-    ap.add_argument("--json", help="also write the merged results here")
-    ap.add_argument("--figure", help="also draw P(optimal) against eta here")
+    ap.add_argument("--out", default=os.path.join("outputs", "robustness_tables.md"),
+                    help="the markdown tables (default outputs/robustness_tables.md)")
+    ap.add_argument("--json", metavar="PATH", help="also write the merged results here")
+    ap.add_argument("--figure", metavar="PNG", help="also draw P(optimal) against eta here")
     args = ap.parse_args()
     merged = merge(args.results)
     os.makedirs(os.path.dirname(args.out) or ".", exist_ok=True)

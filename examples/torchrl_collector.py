@@ -1,9 +1,13 @@
 """QiRL in a TorchRL training loop on the 58-state chain of Sec. IV-B (Dong et al. 2012).
 
 Run: python examples/torchrl_collector.py [--frames 80000] [--learners 16]
+
+Logs TD error, amplification count and greedy probability through TorchRL's CSV logger under
+--log-dir (default outputs/torchrl_collector) and lists the files at the end.
 """
 
 import argparse
+import os
 
 import torch
 from torchrl.envs.utils import ExplorationType, set_exploration_type
@@ -16,7 +20,8 @@ from qirl_torch.torchrl import LearnerTables, TabularUpdate, log_metrics, make_c
 parser = argparse.ArgumentParser(description=__doc__)
 parser.add_argument("--learners", type=int, default=16, help="independent learners (env batch size B)")
 parser.add_argument("--frames", type=int, default=80_000, help="total transitions over all learners")
-parser.add_argument("--log-dir", default="runs", help="CSV logs go here")
+parser.add_argument("--log-dir", default=os.path.join("outputs", "torchrl_collector"),
+                    help="folder of the CSV logs (default outputs/torchrl_collector)")
 args = parser.parse_args()
 torch.set_num_threads(1)
 B = args.learners
@@ -53,3 +58,6 @@ reached = (rollout["next", "observation"] == MARKOV58_GOAL).any(-1)
 steps = (rollout["next", "observation"] == MARKOV58_GOAL).int().argmax(-1) + 1
 print(f"greedy policy reaches S38 for {int(reached.sum())}/{B} learners; "
       f"steps (start S1/S15/S19/S24 ...): {torch.where(reached, steps, -1).tolist()}")
+written = sorted(os.path.join(root, f) for root, _, files in os.walk(args.log_dir)
+                 for f in files)
+print("wrote:\n" + "\n".join("  " + p for p in written))
