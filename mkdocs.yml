@@ -103,6 +103,7 @@ nav:
       - Grid-world navigation (Figs. 6-7): results-navigation.md
       - Office corridor (Fig. 9): results-navigation-corridor.md
   - Guides:
+      - The qirl command: cli.md
       - TorchRL: torchrl.md
       - Environments: envs.md
       - Neural QiRL: neural.md
