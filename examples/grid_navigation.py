@@ -26,7 +26,8 @@ documentation's figures. Results: docs/results-navigation.md. ``qirl reproduce f
 runs this script into a run directory.
 
 Run from the repository root: ``OMP_NUM_THREADS=1 python examples/grid_navigation.py [--quick]``
-(``--quick``: all four parts in about 4 minutes on 2 cores; ``--parts fig7 --quick`` about 50 s).
+(``--quick``: all four parts in about 4 minutes on 2 cores; ``--parts fig7 --quick`` about 50 s;
+explicit budget flags win over ``--quick``'s).
 """
 
 from __future__ import annotations
@@ -544,22 +545,27 @@ def main(argv=None) -> list[str]:
     parser.add_argument("--methods", nargs="+", default=list(METHODS), choices=METHODS,
                         help="any of " + ", ".join(METHODS) + " (default all)")
     parser.add_argument("--quick", action="store_true",
-                        help="frames 1e5 (fig6, fig7), 2e5 (random), 5 greedy evaluations: all parts in about "
-                             "4 minutes on 2 cores, fig7 alone about 50 s")
+                        help="frames 1e5 (fig6, fig7), 2e5 (random), 5 greedy evaluations, unless given: all parts "
+                             "in about 4 minutes on 2 cores")
     parser.add_argument("--seeds", type=int, default=10, help="learners (seeds) per method")
     parser.add_argument("--eta", type=float, default=0.1, help="learning rate (the paper: 0.01)")
     parser.add_argument("--epsilon", type=float, default=0.1, help="epsilon (epsilon-greedy; judged-action's floor)")
     parser.add_argument("--tau", type=float, default=1.0, help="Boltzmann temperature")
-    parser.add_argument("--wander-steps", type=float, default=1e6, help="frames per learner, Fig. 6")
-    parser.add_argument("--nav-steps", type=float, default=2e6, help="frames per learner, Fig. 7")
-    parser.add_argument("--random-steps", type=float, default=2e6, help="frames per learner, random pairs")
+    parser.add_argument("--wander-steps", type=float, default=None, help="frames per learner, Fig. 6 (default 1e6; quick 1e5)")
+    parser.add_argument("--nav-steps", type=float, default=None, help="frames per learner, Fig. 7 (default 2e6; quick 1e5)")
+    parser.add_argument("--random-steps", type=float, default=None,
+                        help="frames per learner, random pairs (default 2e6; quick 2e5)")
     parser.add_argument("--wander-limit", type=int, default=10_000, help="time limit of a wander episode")
     parser.add_argument("--nav-limit", type=int, default=1000, help="time limit of a navigation episode")
-    parser.add_argument("--checkpoints", type=int, default=20, help="greedy evaluations along training")
+    parser.add_argument("--checkpoints", type=int, default=None,
+                        help="greedy evaluations along training (default 20; quick 5)")
     args = parser.parse_args(argv)
     args.figures = args.figures or args.out
-    if args.quick:
-        args.wander_steps, args.nav_steps, args.random_steps, args.checkpoints = 1e5, 1e5, 2e5, 5
+    # explicit flags win over --quick's budgets
+    for name, full, quick in (("wander_steps", 1e6, 1e5), ("nav_steps", 2e6, 1e5), ("random_steps", 2e6, 2e5),
+                              ("checkpoints", 20, 5)):
+        if getattr(args, name) is None:
+            setattr(args, name, quick if args.quick else full)
     args.wander_steps, args.nav_steps, args.random_steps = int(args.wander_steps), int(args.nav_steps), int(args.random_steps)
     torch.set_num_threads(1)
     os.makedirs(args.out, exist_ok=True)

@@ -17,6 +17,7 @@ import torch
 
 warnings.filterwarnings("ignore", category=DeprecationWarning)
 warnings.filterwarnings("ignore", category=FutureWarning)
+warnings.filterwarnings("ignore", message=".*wasn't part of the annotations")  # TorchRL LossModule attribute notes
 
 from qirl_envs import CorridorEnv, office_floor_plan, save_trajectories_png  # noqa: E402
 from qirl_torch.neural import (  # noqa: E402

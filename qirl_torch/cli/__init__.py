@@ -72,6 +72,8 @@ def main(argv=None) -> int:
         parser.exit(2, f"qirl: error: {text}\n")
     except ValueError as exc:  # bad values found by the library (hyperparameters, checkpoints, ...)
         parser.exit(2, f"qirl: error: {exc}\n")
+    except ImportError as exc:  # an optional package a chosen option needs (ray, tensorboard, ...)
+        parser.exit(2, f"qirl: error: {exc}\n")
     except KeyboardInterrupt:
         print("\nqirl: interrupted", file=sys.stderr)
         return 130

@@ -34,13 +34,14 @@ WINDOW = 10
 
 
 def add_parser(sub) -> None:
+    from ..configs import DEFAULT_CONFIGURATION
     from ..hyperparameters import Hyperparameters
 
     p = sub.add_parser("train", help="train a configuration on an environment (writes a run directory)",
                        description=DESCRIPTION.format(envs=textwrap.fill(common.ENV_HELP, 96, subsequent_indent="")),
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("env", nargs="?", metavar="ENV", help="the environment (see above); omit with --resume")
-    p.add_argument("--config", default="judged-action", metavar="NAME", help=common.method_help())
+    p.add_argument("--config", default=DEFAULT_CONFIGURATION, metavar="NAME", help=common.method_help())
     budget = p.add_argument_group("budget")
     budget.add_argument("--episodes", type=common.positive_int, default=None,
                         help="tabular: episodes per learner (default 1000)")
@@ -70,8 +71,10 @@ def add_parser(sub) -> None:
                                                      "navigation runs on the CPU")
     run.add_argument("--log-every", type=common.positive_int, default=1024, metavar="STEPS",
                      help="lockstep steps between metric rows and checkpoints (default 1024)")
-    run.add_argument("--logger", default="csv", choices=("csv", "tensorboard", "auto"),
-                     help="TorchRL logger for metrics/ (default csv; tensorboard needs the tensorboard package)")
+    run.add_argument("--logger", default="csv", choices=("csv", "tensorboard", "wandb", "mlflow", "auto"),
+                     help="TorchRL logger for metrics/ (qirl_torch.torchrl.logging.make_logger; default csv, which "
+                          "qirl plot reads; tensorboard, wandb, mlflow need their package; auto: tensorboard if "
+                          "installed, else csv)")
     run.add_argument("--name", default=None, help="run name (default ENV-CONFIG)")
     run.add_argument("--out", default="outputs", help="parent folder of the run directory (default outputs)")
     run.add_argument("--resume", default=None, metavar="RUN_DIR",
@@ -216,6 +219,7 @@ def run_tabular(run, cfg, learner, args, resumed: bool) -> dict:
         log_metrics(logger, tabular_metrics(learner), step=0)
     done_before = float(st["episode"].clamp_max(E).double().mean())
     bar.update(done_before)
+    saved = learner.counter
     try:
         while not bool(st["finished"].all()):
             counter = learner.counter
@@ -226,10 +230,16 @@ def run_tabular(run, cfg, learner, args, resumed: bool) -> dict:
                 target = min(target, args.max_steps)
             learner.run(max_steps=target - counter)
             learner.save_checkpoint(ckpt)
+            saved = learner.counter
             metrics = tabular_metrics(learner)
             log_metrics(logger, metrics, step=learner.counter)
             bar.update(metrics["episodes"] - bar.n)
             bar.set_postfix(ret=f"{metrics.get('return', float('nan')):.3g}", opt=f"{metrics['greedy_optimal']:.2f}")
+    except KeyboardInterrupt:
+        bar.close()
+        print(f"\ninterrupted; the checkpoint holds lockstep step {saved}: continue exactly with "
+              f"qirl train --resume {run.path}")
+        raise
     finally:
         bar.close()
     learner.save_checkpoint(ckpt)
@@ -345,7 +355,8 @@ def summary(run, cfg, final: dict) -> None:
 
     with open(run.file("metrics", "summary.json"), "w") as fh:
         json.dump(final, fh, indent=1)
-    plot_runs([run.path], run.file("figures", "curves.png"))
+    if any(f.endswith(".csv") for f in run.metric_files()):  # qirl plot reads the CSV logger's files
+        plot_runs([run.path], run.file("figures", "curves.png"))
     text = ", ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}" for k, v in final.items())
     print(f"final (means over learners, last {cfg.get('window', WINDOW)} episodes each): {text}")
     run.announce()
