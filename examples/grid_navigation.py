@@ -230,13 +230,14 @@ def fig6(args, written) -> dict:
             t0 = time.perf_counter()
             runner = make_runner(name, map_name, "wander", L, T, args, disc)
             world = GridWorld(map_name, GridParams(task="wander", max_steps=args.wander_limit))
-            # greedy survival along training: 20 random starts per learner, 2000 steps
+            # greedy survival along training: 20 random starts per learner, 2000 steps (or the time limit)
+            check = min(2000, args.wander_limit)
             ckpts = [f for f in (300, 1000, 3000, 10_000, 30_000, 100_000, 300_000, 1_000_000, 3_000_000) if f < T] + [T]
             learner20, surv_curve, eval_s = torch.arange(L).repeat_interleave(20), [], 0.0
             for f in ckpts:
                 runner.run(max_steps=f - runner.counter)
                 t1 = time.perf_counter()
-                g = greedy_rollout(world, runner.greedy_actions(), disc, learner20, torch.Generator().manual_seed(2000), 2000)
+                g = greedy_rollout(world, runner.greedy_actions(), disc, learner20, torch.Generator().manual_seed(2000), check)
                 surv_curve.append((~g["collided"]).reshape(L, 20).double().mean(1).numpy())
                 eval_s += time.perf_counter() - t1
             res = runner.result()
@@ -260,7 +261,7 @@ def fig6(args, written) -> dict:
             out.setdefault(map_name, {})[name] = r
             print(f"  {map_name:9s} {name:17s} episodes/learner {np.mean(r['episodes']):8.0f}  steps/episode at frames "
                   + " -> ".join(f"{f:.0e}: {fmt_ci(c)}" for f, c in at.items()) + "; greedy survival of "
-                  f"{args.wander_limit} steps {fmt_ci(r['greedy_survival'], 2)}; survives 2000 steps along training "
+                  f"{args.wander_limit} steps {fmt_ci(r['greedy_survival'], 2)}; survives {check} steps along training "
                   + " ".join(f"{f:.0e}: {v:.2f}" for f, v in zip(ckpts, surv_curve.mean(0))) + f"  ({wall:.0f} s training)",
                   flush=True)
             x = frame_edges(T, bins)[1:]
@@ -290,7 +291,7 @@ def fig6(args, written) -> dict:
         axes[1].set_yscale("log")
         axes[2].set_xscale("log")
         axes[2].set_xlabel("training frames (env steps per learner)")
-        axes[2].set_ylabel("greedy policy: survives 2000 steps")
+        axes[2].set_ylabel(f"greedy policy: survives {min(2000, args.wander_limit)} steps")
         axes[2].set_ylim(-0.03, 1.03)
         axes[0].legend(fontsize=8)
         fig.suptitle(f"Fig. 6 analogue, obstacle avoidance, {map_name} map: mean of {L} seeds, 95 % bootstrap bands",
@@ -334,7 +335,7 @@ def fig7(args, written) -> dict:
         params = GridParams(task="navigation", max_steps=args.nav_limit)
         world = FixedPairWorld(map_name, params, start, goal)
         fig_c, ax_c = plt.subplots(1, 2, figsize=(11, 3.8))
-        fig_t, ax_t = plt.subplots(2, 2, figsize=(12, 8.6))
+        fig_t, ax_t = plt.subplots(2, 2, figsize=(12, 9.2))
         for mi, name in enumerate(args.methods):
             t0 = time.perf_counter()
             runner = make_runner(name, map_name, "navigation", L, T, args, disc, pair=(start, goal), world=world)

@@ -168,3 +168,17 @@ def test_reproduce_writes_a_run_directory(tmp_path, capsys):
         assert os.path.isfile(os.path.join(run, f)), f
     text = capsys.readouterr().out
     assert text.count(os.path.join(run, "figures", "markov58.png")) == 1  # announced once
+
+
+def test_every_reproduce_target_runs_an_example_main():
+    import importlib
+    import inspect
+
+    from qirl_torch.cli.reproduce import TARGETS, example_argv
+
+    for target, (module, full, quick, page, _) in TARGETS.items():
+        mod = importlib.import_module(f"qirl_examples.{module}")  # importing runs nothing
+        assert list(inspect.signature(mod.main).parameters) == ["argv"], module
+        assert os.path.isfile(os.path.join(os.path.dirname(__file__), "..", page)), page
+        _, argv = example_argv(target, True, "RUN")
+        assert argv[-4:] == ["--out", os.path.join("RUN", "metrics"), "--figures", os.path.join("RUN", "figures")]

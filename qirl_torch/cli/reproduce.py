@@ -18,7 +18,7 @@ TARGETS = {
              "docs/results-markov58.md", "the same run as fig3 (one figure holds both)"),
     "robustness": ("robustness_study", ["--methods", "judged-action,judged-action-fast,judged"], ["--quick"],
                    "docs/results-robustness.md", "configurations x 21 graphs x 12 rates x 4 starts x 100 seeds"),
-    "fig6": ("grid_navigation", ["--parts", "fig6"], ["--parts", "fig6", "--quick", "--seeds", "4"],
+    "fig6": ("grid_navigation", ["--parts", "fig6"], ["--parts", "fig6", "--quick", "--seeds", "4", "--wander-steps", "3e4", "--wander-limit", "1000"],
              "docs/results-navigation.md", "grid world obstacle avoidance, four methods, both maps"),
     "fig7": ("grid_navigation", ["--parts", "fig7"], ["--parts", "fig7", "--quick", "--seeds", "4", "--nav-steps", "3e4", "--nav-limit", "300", "--checkpoints", "2"],
              "docs/results-navigation.md", "grid world goal navigation from a fixed start, four methods, both maps"),
@@ -40,8 +40,9 @@ def _description() -> str:
     lines = ["Run one of the paper's figures or our studies and keep everything in a run directory",
              "<out>/<target>[-quick]-<timestamp>/: config.json (the example, its arguments, versions), metrics/",
              "(the example's JSON of every number) and figures/ (its PNGs).", "",
-             "Targets, and the full command each runs (what the docs' tables ran; --quick is a smoke run",
-             "at small budgets, each under a minute on 2 cores except robustness/standard-tasks, ~10-40 s):", ""]
+             "Targets, and the full command each runs (what the docs' tables ran, with the wall time the docs",
+             "report on a shared 2-core machine). --quick is a smoke run of the same code at small budgets",
+             "(10-40 s of CPU each here); its numbers are not the docs'.", ""]
     for t, (module, full, quick, page, about) in TARGETS.items():
         lines.append(f"  {t:15s} {about}")
         lines.append(f"  {'':15s}   python examples/{module}.py {' '.join(full)}   # {FULL_TIMES[t]}; {page}")
