@@ -67,13 +67,14 @@ class _SharedMask:
         return out
 
     def update_mask(self, mask):
-        if mask is not None and getattr(self, "mask", None) is not None:
-            new = _no_empty_rows(torch.as_tensor(mask, dtype=torch.bool, device=self.device))
-            try:
-                self.mask.copy_(new.expand_as(self.mask))
-                return
-            except RuntimeError:  # another shape, or a mask that is an expanded view
-                pass
+        if mask is not None:
+            mask = _no_empty_rows(torch.as_tensor(mask, dtype=torch.bool, device=self.device))
+            if getattr(self, "mask", None) is not None:
+                try:
+                    self.mask.copy_(mask.expand_as(self.mask))
+                    return
+                except RuntimeError:  # another shape, or a mask that is an expanded view
+                    pass
         super().update_mask(mask)
 
 
@@ -84,7 +85,6 @@ class StateMaskCategorical(_SharedMask, Categorical):
 
 class StateMaskOneHot(_SharedMask, OneHot):
     """``OneHot`` action spec of :class:`TabularEnv`, mask shared as in :class:`StateMaskCategorical`."""
-
 
 
 class TabularEnv(EnvBase):
