@@ -217,8 +217,7 @@ def run_tabular(run, cfg, learner, args, resumed: bool) -> dict:
     st = learner.state
     if not resumed:
         log_metrics(logger, tabular_metrics(learner), step=0)
-    done_before = float(st["episode"].clamp_max(E).double().mean())
-    bar.update(done_before)
+    bar.update(int(st["episode"].clamp_max(E).double().mean()))
     saved = learner.counter
     try:
         while not bool(st["finished"].all()):
@@ -233,7 +232,7 @@ def run_tabular(run, cfg, learner, args, resumed: bool) -> dict:
             saved = learner.counter
             metrics = tabular_metrics(learner)
             log_metrics(logger, metrics, step=learner.counter)
-            bar.update(metrics["episodes"] - bar.n)
+            bar.update(int(metrics["episodes"]) - bar.n)  # mean episodes done per learner
             bar.set_postfix(ret=f"{metrics.get('return', float('nan')):.3g}", opt=f"{metrics['greedy_optimal']:.2f}")
     except KeyboardInterrupt:
         bar.close()
