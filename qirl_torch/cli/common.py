@@ -83,9 +83,9 @@ def method_hyperparameters(name: str) -> dict:
 HP_FLAGS = (
     ("--eta", "eta", float, "learning rate, in (0, 1]"),
     ("--gamma", "gamma", float, "discount factor, in [0, 1]"),
-    ("--k", "k", float, "QiRL schedule coefficient of L = F(r, V) (paper 0.01)"),
-    ("--phi1", "phi1", float, "phase phi1 of Q, in [0, pi] (paper pi)"),
-    ("--phi2", "phi2", float, "phase phi2 of Q, in [0, pi] (paper pi)"),
+    ("--k", "k", float, "QiRL schedule coefficient of L = F(r, V), >= 0 (the paper's 0.01)"),
+    ("--phi1", "phi1", float, "phase phi1 of Q, in [0, pi] (pi, pi: Grover's operator, the paper's)"),
+    ("--phi2", "phi2", float, "phase phi2 of Q, in [0, pi]"),
     ("--epsilon", "epsilon", float, "exploration rate of epsilon-greedy and judged configurations, in [0, 1]"),
     ("--temperature", "temperature", float, "Boltzmann temperature, > 0"),
 )
@@ -96,7 +96,8 @@ def add_hparam_flags(p: argparse.ArgumentParser, defaults: dict) -> None:
     g = p.add_argument_group("hyperparameters (a comma-separated list is a grid axis: every combination runs, "
                              "all in one batch)")
     for flag, name, _, text in HP_FLAGS:
-        g.add_argument(flag, default=None, metavar="V[,V...]", help=f"{text} (default {defaults[name]:g})")
+        shown = "pi" if abs(defaults[name] - math.pi) < 1e-12 else f"{defaults[name]:g}"
+        g.add_argument(flag, default=None, metavar="V[,V...]", help=f"{text} (default {shown})")
     g.add_argument("--seeds", type=int, default=None, metavar="N",
                    help="learners per setting, seeds 0..N-1 (default 1; overridden by --seed)")
     g.add_argument("--seed", default=None, metavar="S[,S...]", help="explicit seeds of the learners' random streams")

@@ -17,7 +17,8 @@ TARGETS = {
     "fig4": ("markov58", ["--episodes", "1500", "--seeds", "10", "--threads", "1"], ["--quick"],
              "docs/results-markov58.md", "the same run as fig3 (one figure holds both)"),
     "robustness": ("robustness_study", ["--methods", "judged-action,judged-action-fast,judged"], ["--quick"],
-                   "docs/results-robustness.md", "configurations x 21 graphs x 12 rates x 4 starts x 100 seeds"),
+                   "docs/results-robustness.md", "the judged configurations x 21 graphs x 12 rates x 4 starts x 100 seeds "
+                                                 "(the page merges an earlier run of the others)"),
     "fig6": ("grid_navigation", ["--parts", "fig6"], ["--parts", "fig6", "--quick", "--seeds", "4", "--wander-steps", "3e4", "--wander-limit", "1000"],
              "docs/results-navigation.md", "grid world obstacle avoidance, four methods, both maps"),
     "fig7": ("grid_navigation", ["--parts", "fig7"], ["--parts", "fig7", "--quick", "--seeds", "4", "--nav-steps", "3e4", "--nav-limit", "300", "--checkpoints", "2"],
@@ -32,7 +33,7 @@ TARGETS = {
 }
 #: wall time of the full command as the docs report it (2-core Xeon, shared)
 FULL_TIMES = {"fig3": "807 s", "fig4": "807 s", "robustness": "1844 s for those three methods",
-              "fig6": "10 min", "fig7": "4.6 min", "fig9": "3 min", "neural": "about 1 min",
+              "fig6": "10 min", "fig7": "4.6 min", "fig9": "3 min", "neural": "not timed in the docs; --quick (a third of the frames) takes 10 s of CPU",
               "standard-tasks": "1892 s"}
 
 
