@@ -33,6 +33,7 @@ def add_parser(sub) -> None:
                    help="navigation: greedy episodes per learner (default 20)")
     p.add_argument("--seed", type=int, default=10_000, help="navigation: seed of the evaluation resets (default 10000)")
     p.add_argument("--trajectories", type=int, default=8, help="navigation: paths drawn (default 8, of learner 0)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=main)
 
 
@@ -92,7 +93,7 @@ def _print(what, ci) -> None:
     print(f"  {what:55s} {ci[0]:.4g}  [{ci[1]:.4g}, {ci[2]:.4g}]")
 
 
-def rollouts(core, greedy, disc, learner, gen, max_steps: int, grid: bool) -> dict:
+def rollouts(core, greedy, disc, learner, gen, max_steps: int, grid: bool, quiet: bool = True) -> dict:
     """Greedy episodes in the torch core: robot n follows ``greedy[learner[n]]``; returns success,
     collision bool ``[N]``, steps ``[N]``, paths (list of ``[T_n, 2]``) and goals ``[N, 2]``."""
     import torch
@@ -105,7 +106,11 @@ def rollouts(core, greedy, disc, learner, gen, max_steps: int, grid: bool) -> di
     success, collided = torch.zeros(N, dtype=torch.bool), torch.zeros(N, dtype=torch.bool)
     steps = torch.full((N,), max_steps, dtype=torch.int64)
     paths = [xy(state)]
+    from ..run_dir import progress
+
+    bar = progress(total=max_steps, desc="greedy episodes", quiet=quiet, unit="step")
     for t in range(max_steps):
+        bar.update(1)
         action = greedy[learner, disc(obs)]
         if grid:
             new, obs2, reward, term, _ = core.step(state, action)
@@ -120,6 +125,7 @@ def rollouts(core, greedy, disc, learner, gen, max_steps: int, grid: bool) -> di
         paths.append(xy(state))
         if not bool(alive.any()):
             break
+    bar.close()
     p = torch.stack(paths, 1)
     return {"success": success, "collided": collided, "steps": steps, "goals": goals,
             "paths": [p[n, : min(int(steps[n]), p.shape[1] - 1) + 1] for n in range(N)]}
@@ -142,7 +148,7 @@ def eval_nav(run, cfg, args) -> dict:
     L, n = greedy.shape[0], args.episodes
     learner = torch.arange(L).repeat_interleave(n)
     g = rollouts(env.core, greedy, disc, learner, torch.Generator().manual_seed(args.seed), cfg["max_episode_steps"],
-                 task.grid)
+                 task.grid, quiet=args.quiet)
     per = lambda x: x.reshape(L, n).double().mean(1).numpy()  # noqa: E731
     timeout = ~g["success"] & ~g["collided"]
     out = {"learners": L, "episodes_per_learner": n, "frames": sd["counter"] * cfg["robots"],
