@@ -70,6 +70,8 @@ def main(argv=None) -> int:
     except FileNotFoundError as exc:
         text = str(exc) if len(exc.args) == 1 or exc.filename is None else f"{exc.strerror}: {exc.filename!r}"
         parser.exit(2, f"qirl: error: {text}\n")
+    except OSError as exc:  # e.g. --out names a file, or a folder that cannot be written
+        parser.exit(2, f"qirl: error: {exc}\n")
     except ValueError as exc:  # bad values found by the library (hyperparameters, checkpoints, ...)
         parser.exit(2, f"qirl: error: {exc}\n")
     except ImportError as exc:  # an optional package a chosen option needs (ray, tensorboard, ...)
