@@ -26,7 +26,7 @@ documentation's figures. Results: docs/results-navigation.md. ``qirl reproduce f
 runs this script into a run directory.
 
 Run from the repository root: ``OMP_NUM_THREADS=1 python examples/grid_navigation.py [--quick]``
-(``--quick``: all four parts in about 4 minutes on 2 cores; ``--parts fig7 --quick`` about 50 s;
+(``--quick``: all four parts in about 4 minutes on 2 cores; ``--parts fig7 --quick`` about a minute;
 explicit budget flags win over ``--quick``'s).
 """
 
