@@ -4,7 +4,7 @@ Trains each algorithm with a TorchRL Collector, and after every batch computes t
 rate of the greedy (most probable) policy from Gymnasium's own transition model ``P``; prints the
 final rates, plots the curves and saves the numbers.
 
-    python examples/frozenlake.py                      # 4x4, not slippery, 20000 frames: 1.5-3 min on 2 cores
+    python examples/frozenlake.py                      # 4x4, not slippery, 20000 frames: ~95 s on 2 idle cores (9 min at load 6)
     python examples/frozenlake.py --map 8x8 --slippery --frames 50000
 
 Writes frozenlake_<map>[_slippery].png to --figures and .json to --out (default both
