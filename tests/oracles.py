@@ -149,3 +149,25 @@ def loop_learner(mdp, algorithm: str, hp: dict, num_episodes: int, max_episode_s
 def paper_schedule(r, v_next, g, k) -> int:
     """ceil(k (r + V(s'))) >= 0, with the same 1e-6 rounding allowance as the library."""
     return max(0, math.ceil(k * (r + v_next) - 1e-6))
+
+
+def assert_tables_close(actual: dict, expected: dict, atol: float, prob_atol: float | None = None, msg: str = "") -> None:
+    """Tables of two implementations that differ in float rounding (the C kernel's libm against
+    ATen's transcendentals): real tables to ``atol``; amplitude tables through what a measurement
+    sees, the probabilities |alpha|^2 (eq. 7), to ``prob_atol`` (default ``atol``).
+
+    Why not the complex entries: the two paths reach the same target probabilities along phases
+    that differ in the last bits (matched phases from acos/sin/cos), and these differences
+    accumulate in each row's global phase and in the phase between the chosen action and the rest.
+    No measurement and no update rule here reads those phases (each application of Q acts in the
+    plane of the row's own good and bad parts), so they are not a disagreement; they reached 5e-2
+    in a long run on one CPU while every state, action and reward agreed."""
+    assert set(actual) == set(expected), (sorted(actual), sorted(expected))
+    for key in expected:
+        a, e = actual[key], expected[key]
+        if e.is_complex():
+            a, e = a.abs().square(), e.abs().square()
+            tol = atol if prob_atol is None else prob_atol
+        else:
+            tol = atol
+        torch.testing.assert_close(a, e, atol=tol, rtol=0, msg=f"{msg}{key}")

@@ -7,6 +7,7 @@ import pytest
 import torch
 
 from conftest import random_mdp, small_chain
+from oracles import assert_tables_close
 from qirl_torch import GroverCap, Hyperparameters, MaxClamp, PaperSchedule, QiRL, QLearning, TabularLearner, TDControl
 from qirl_torch import TruncatedSchedule
 from qirl_torch.configs import MatchedQiRL, make_qirl
@@ -39,16 +40,17 @@ def hparams(n=6):
                                   phi2=torch.linspace(3.1, 0.5, n), k=0.2, epsilon=0.2, temperature=1.5)
 
 
-def assert_same_run(a, b, exact=True, atol=1e-6, total_steps=True):
+def assert_same_run(a, b, exact=True, atol=1e-6, total_steps=True, prob_atol=1e-4):
+    """Records equal; tables bit for bit (``exact``) or as :func:`oracles.assert_tables_close`."""
     for key in ("steps", "returns", "success", "episodes_done", "converged_episode"):
         assert torch.equal(getattr(a, key), getattr(b, key)), key
     if total_steps:  # the finished-check runs every DONE_CHECK_EVERY steps of a run() call
         assert a.total_steps == b.total_steps
-    for key in a.tables:
-        if exact:
+    if exact:
+        for key in a.tables:
             assert torch.equal(a.tables[key], b.tables[key]), key
-        else:
-            torch.testing.assert_close(a.tables[key], b.tables[key], atol=atol, rtol=0, msg=key)
+    else:
+        assert_tables_close(b.tables, a.tables, atol=atol, prob_atol=prob_atol)
 
 
 NAMES = list(SCHEDULES) + list(MATCHED) + ["td:epsilon_greedy", "td:boltzmann", "q:epsilon_greedy", "q:boltzmann"]

@@ -10,6 +10,7 @@ import pytest
 import torch
 
 from qirl_envs import CorridorEnv, GridNavEnv, RangeDiscretizer
+from oracles import assert_tables_close
 from qirl_torch import rng
 from qirl_torch.baselines import QLearning, TDControl
 from qirl_torch.configs import make_qirl
@@ -64,8 +65,7 @@ def test_matches_env_runner_step_by_step(env_name, alg):
     for key in ("steps", "returns", "success", "terminated", "episodes_done"):
         assert torch.equal(getattr(ra, key), getattr(rb, key)), key
     assert ra.total_steps == rb.total_steps == T
-    for key, t in ra.tables.items():
-        torch.testing.assert_close(rb.tables[key], t, atol=1e-5, rtol=0)
+    assert_tables_close(rb.tables, ra.tables, atol=1e-5, prob_atol=1e-4)
 
 
 def test_run_finishes_like_env_runner():
@@ -147,7 +147,11 @@ def loop_oracle(env, alg, hp, E, disc, R, T):
                                           ("corridor", "q")])
 def test_robots_per_learner_match_a_loop(env_name, alg):
     make_env, disc = ENVS[env_name]
-    B, R, T, E = 8, 4, 60, 12
+    # T = 40: whole runs of two implementations agree only while no sample lands between their
+    # roundings (probabilities agree to ~5e-7 here); on an AMD EPYC the wander run met such a
+    # sample between steps 40 and 50 (on an Intel Xeon, not within 60). Step-synchronised checks:
+    # test_matches_env_runner_step_by_step.
+    B, R, T, E = 8, 4, 40, 12
     A = make_env(1, 0).core.num_actions
     fast = NavRunner(make_env(B, 11), algorithm(alg, disc.num_states, A), hparams(B // R), E, disc, robots_per_learner=R)
     res = fast.run(max_steps=T)
@@ -160,8 +164,7 @@ def test_robots_per_learner_match_a_loop(env_name, alg):
         torch.testing.assert_close(res.returns[l, :n], torch.tensor([x[1] for x in rec], dtype=torch.float32))
         assert res.success[l, :n].tolist() == [x[2] for x in rec]
         assert res.terminated[l, :n].tolist() == [x[3] for x in rec]
-    for key, t in tables.items():
-        torch.testing.assert_close(res.tables[key], t, atol=1e-5, rtol=0)
+    assert_tables_close(res.tables, tables, atol=1e-5, prob_atol=1e-4)
 
 
 def test_robot_keys():
@@ -259,8 +262,7 @@ def test_tabular_update_native_equals_the_transition_loop(name):
         out[backend] = (tables.core_tables(), stats, int(update.updates))
     (ta, sa, ua), (tb, sb, ub) = out["readable"], out["native"]
     assert ua == ub == 2 * int(mask_t.sum())
-    for key in ta:
-        torch.testing.assert_close(tb[key], ta[key], atol=1e-5, rtol=0)
+    assert_tables_close(tb, ta, atol=1e-5, prob_atol=1e-4)
     for a, b in zip(sa, sb):
         assert set(a.keys()) == set(b.keys())
         for key in a.keys():

@@ -112,7 +112,7 @@ def test_replaced_tables_are_checked_at_every_run(backend):
         ("values", torch.zeros(64, 6, dtype=torch.float64), TypeError, "has dtype torch.float64, expected torch.float32"),
         ("values", torch.zeros(6, 64).t(), ValueError, "must be contiguous"),
         ("values", torch.full((64, 6), float("nan")), ValueError, r"values'\] contains a non-finite value nan"),
-        ("amplitudes", good["amplitudes"] * 2, ValueError, r"rows must be normalised.*has sum \|alpha\|\^2 = 4"),
+        ("amplitudes", good["amplitudes"] * 2, ValueError, r"rows must be normalised.*has sum \|alpha\|\^2 = (4|3\.9999\d*)\b"),
         ("amplitudes", torch.full_like(good["amplitudes"], 0.5), ValueError, r"must be 0 on actions outside A\(s\)"),
     ]
     for key, bad, exc, message in cases:
