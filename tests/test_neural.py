@@ -178,16 +178,20 @@ def test_actor_keys_modes_and_determinism():
     with set_interaction_type(InteractionType.DETERMINISTIC):
         det = actor(td.clone())
     assert torch.equal(det["action"], det["probs"].argmax(-1))
-    # same seed -> same draws; different seed -> different draws
+    # outside a collector and any exploration context the actor is greedy, as TorchRL's actors
+    assert torch.equal(actor(td.clone())["action"], det["action"])
+    # same seed -> same draws; different seed -> different draws (measurement, RANDOM)
     a1 = AmplitudeActor(actor.network, spec=env.action_spec, seed=5)
     a2 = AmplitudeActor(actor.network, spec=env.action_spec, seed=5)
     a3 = AmplitudeActor(actor.network, spec=env.action_spec, seed=6)
     big = TensorDict({"observation": torch.rand(256, 2)}, batch_size=[256])
-    s1, s2, s3 = (a(big.clone())["action"] for a in (a1, a2, a3))
+    with set_interaction_type(InteractionType.RANDOM):
+        s1, s2, s3 = (a(big.clone())["action"] for a in (a1, a2, a3))
     assert torch.equal(s1, s2) and not torch.equal(s1, s3)
     # measurement frequencies match |alpha|^2 (eq. 7): 4000 draws of one state
     one = TensorDict({"observation": torch.full((4000, 2), 0.4)}, batch_size=[4000])
-    o = a1(one)
+    with set_interaction_type(InteractionType.RANDOM):
+        o = a1(one)
     freq = torch.bincount(o["action"], minlength=3).double() / 4000
     assert (freq - o["probs"][0].double()).abs().max() < 0.04
 
@@ -246,7 +250,8 @@ def test_infidelity_is_zero_up_to_global_phase():
 
 def test_loss_decreases_on_a_fixed_batch_and_moves_toward_the_target():
     env, actor, loss = make(0, k=0.1, evidence="paper", shrink=True)
-    batch = env.rollout(10, actor, break_when_any_done=False)
+    with set_interaction_type(InteractionType.RANDOM):  # collected data: measurements, as a collector
+        batch = env.rollout(10, actor, break_when_any_done=False)
     obs, a = batch["observation"], batch["action"]
     with torch.no_grad():
         first = loss(batch.clone())
@@ -286,7 +291,8 @@ def test_loss_decreases_on_a_fixed_batch_and_moves_toward_the_target():
 
 def test_loss_set_keys_target_network_and_bad_batches():
     env, actor, loss = make(0, delay_value=True)
-    batch = env.rollout(5, actor, break_when_any_done=False)
+    with set_interaction_type(InteractionType.RANDOM):
+        batch = env.rollout(5, actor, break_when_any_done=False)
     batch.rename_key_("observation", "obs")
     batch.get("next").rename_key_("observation", "obs")
     with pytest.raises(KeyError, match="the batch has no entry"):
@@ -379,7 +385,8 @@ def test_torchrl_policy_gradient_losses_train_the_amplitude_actor_unchanged(loss
     actor = amplitude_actor(env)
     critic = value_operator(ValueNetwork.from_spec(env.observation_spec["observation"]))
     with torch.no_grad():
-        td = env.rollout(40, actor)
+        with set_interaction_type(InteractionType.RANDOM):
+            td = env.rollout(40, actor)
         GAE(gamma=0.99, lmbda=0.95, value_network=critic)(td)
     dist = actor.get_dist(td)
     torch.testing.assert_close(dist.log_prob(td["action"]), td["action_log_prob"])

@@ -10,11 +10,13 @@ batch entry (batch ``[*batch]``):
   the default, as the tabular policy; never put into an env spec: TorchRL specs cannot hold
   complex values) or its real view float ``[*batch, A, 2]`` (``amplitude_format="real"``,
   ``torch.view_as_real``: safe under ``td.float()`` and ``torch.compile``);
-* ``"action"``: under ``ExplorationType.RANDOM`` (the default and what collectors set) a
+* ``"action"``: under ``ExplorationType.RANDOM`` (what collectors set) a
   measurement (eq. 7), i.e. inverse-CDF sampling from a counter-based uniform
   ``rng.uniform(stream_key(seed + n, STREAM_ACTION), counter)`` for flat entry n; under any other
   exploration type (DETERMINISTIC, MODE, MEAN) the most probable action (ties to the lowest
-  index). int64 index or one-hot as the action spec says;
+  index). Outside a collector and any ``set_exploration_type`` the actor is greedy
+  (``default_interaction_type=DETERMINISTIC``, as TorchRL's ``ProbabilisticActor``). int64 index
+  or one-hot as the action spec says;
 * ``"action_log_prob"`` = log |alpha_a(s)|^2 when ``return_log_prob``.
 
 An optional ``mask_key`` (e.g. ``"action_mask"``) is read and passed to the network: masked actions
@@ -58,7 +60,7 @@ class AmplitudeActor(TensorDictModuleBase):
     def __init__(self, network: AmplitudeNetwork, *, spec=None, seed: int = 0, in_keys=("observation",),
                  out_keys=("action", "probs", "amplitudes"), mask_key=None, amplitude_format: str = "complex",
                  return_log_prob: bool = True, log_prob_key="action_log_prob",
-                 default_interaction_type=InteractionType.RANDOM):
+                 default_interaction_type=InteractionType.DETERMINISTIC):
         super().__init__()
         if not isinstance(network, AmplitudeNetwork):
             raise TypeError(f"network must be an AmplitudeNetwork, got {type(network).__name__}")
