@@ -4,6 +4,8 @@ Gymnasium envs, checkpoints, logging."""
 import os
 
 import pytest
+
+from qirl_torch.configs import make_qirl
 import torch
 from torchrl.envs import GymEnv
 
@@ -97,7 +99,9 @@ def test_multisync_collector_two_workers_share_the_table(fork_start_method):
     after the first was measured on the table exactly as the previous update left it."""
     mdp = load_markov58()
     hp = Hyperparameters.create(1, seed=[0], eta=0.2, k=0.05)
-    tables = LearnerTables(QiRL(), mdp.action_mask)  # shared by both workers' envs
+    # the default configuration moves the chosen action's row on every update (the paper's rule
+    # leaves rows unchanged until a return is positive, which 60 frames may not reach)
+    tables = LearnerTables(make_qirl(), mdp.action_mask)  # shared by both workers' envs
     policy = qirl_policy(tables, hp, env=_make_env())
     update = TabularUpdate(tables, hp)
     collector = make_collector(_make_env, policy, frames_per_batch=2 * 2 * 5, total_frames=2 * 2 * 5 * 3, num_workers=2)
@@ -113,7 +117,7 @@ def test_multisync_collector_two_workers_share_the_table(fork_start_method):
             collector.update_policy_weights_()
     finally:
         collector.shutdown()
-    assert not torch.equal(tables.core_tables()["amplitudes"], QiRL().init_tables(mdp.action_mask, 1)["amplitudes"])
+    assert not torch.equal(tables.core_tables()["amplitudes"], make_qirl().init_tables(mdp.action_mask, 1)["amplitudes"])
     # the two workers drew from different streams
     assert not torch.equal(batch["action"][0], batch["action"][1]) or not torch.equal(batch["observation"][0],
                                                                                         batch["observation"][1])
