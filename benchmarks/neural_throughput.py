@@ -1,4 +1,4 @@
-"""Frames per second of collection + update for each method of ``neural_study.py`` on CartPole-v1.
+"""Frames per second of collection + update for each method of ``examples/neural_cartpole.py`` on CartPole-v1.
 
 Each method runs its study loop (the same settings: 8 envs, PPO-style 4 epochs x 4 minibatches per
 1024-frame batch for qirl/amp-ppo/ppo; DQN one update per 8 frames) for ``--frames`` frames, after
@@ -20,8 +20,7 @@ import torch
 
 
 def main(argv=None) -> None:
-    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-    import neural_study as ns
+    from qirl_examples import neural_cartpole as ns
 
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--frames", type=int, default=20_480, help="frames per method (default 20480)")

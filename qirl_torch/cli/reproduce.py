@@ -27,6 +27,8 @@ TARGETS = {
              "docs/results-navigation-corridor.md", "office corridor robot, room north 3, four methods"),
     "neural": ("neural_corridor", [], ["--quick"], "docs/neural.md",
                "neural amplitude policy on the corridor (room north 0)"),
+    "neural-cartpole": ("neural_cartpole", [], ["--quick"], "docs/neural.md",
+                        "CartPole-v1: neural QiRL (AmplificationLoss) vs amplitude-PPO, PPO and DQN; search, 10 seeds, lr x0.3/x3"),
     "standard-tasks": ("standard_tasks", ["--seeds", "30", "--segment", "5000"], ["--quick"],
                        "docs/results-standard-tasks.md",
                        "Taxi, CliffWalking, FrozenLake 4x4/8x8: every configuration vs TD(0) and Q-learning"),
@@ -34,6 +36,7 @@ TARGETS = {
 #: wall time of the full command as the docs report it (2-core Xeon, shared)
 FULL_TIMES = {"fig3": "807 s", "fig4": "807 s", "robustness": "1844 s for those three methods",
               "fig6": "10 min", "fig7": "4.6 min", "fig9": "3 min", "neural": "not timed in the docs; --quick (a third of the frames) takes 10 s of CPU",
+              "neural-cartpole": "152 runs, about 2.5 h of one core (two shards in parallel: docs/neural.md); --quick about 70 s of CPU",
               "standard-tasks": "1892 s"}
 
 

@@ -18,15 +18,16 @@ Evaluation: 100 episodes of the greedy policy (DETERMINISTIC: most probable acti
 env seed 10 000 + run seed, mean return; during training, 20 greedy episodes every 10 batches (the
 learning curve and the first frame count at which 475 was reached).
 
-Stages (each appends one JSON line per run to ``--out``; existing runs are skipped, so a stage can
-be split over processes with ``--shard i/n`` and resumed)::
+Stages (each appends one JSON line per run to ``<out>/runs.jsonl``; existing runs are skipped, so a
+stage can be split over processes with ``--shard i/n`` and resumed)::
 
-    python benchmarks/neural_study.py search  --out outputs/neural_study/runs.jsonl --shard 0/2
-    python benchmarks/neural_study.py final   --out outputs/neural_study/runs.jsonl      # best setting, 10 fresh seeds
-    python benchmarks/neural_study.py robust  --out outputs/neural_study/runs.jsonl      # lr x0.3 / x3 of the best
-    python benchmarks/neural_study.py report  --out outputs/neural_study/runs.jsonl      # tables + curves
+    python examples/neural_cartpole.py search --shard 0/2    # and --shard 1/2 beside it
+    python examples/neural_cartpole.py final  --shard 0/2    # best setting of each, 10 fresh seeds
+    python examples/neural_cartpole.py robust --shard 0/2    # lr x0.3 / x3 of the best
+    python examples/neural_cartpole.py report                # tables.md + cartpole_curves.png
+    python examples/neural_cartpole.py --quick               # all stages at 4096 frames, 1 seed: a smoke run
 
-Run with ``OMP_NUM_THREADS=1`` (one core per process).
+Run with ``OMP_NUM_THREADS=1`` (one core per process). Results of the docs: docs/neural.md.
 """
 
 from __future__ import annotations
@@ -40,6 +41,8 @@ import time
 import numpy as np
 import torch
 from torch import nn
+
+from qirl_torch.evaluation import iqm_ci, mean_ci
 
 FRAMES = 100_000
 N_ENVS, STEPS = 8, 128            # 1024 frames per batch
@@ -233,70 +236,161 @@ def load(path: str) -> list[dict]:
         return [json.loads(line) for line in f if line.strip()]
 
 
-def best_settings(rows: list[dict]) -> dict:
+def best_settings(rows: list[dict], quick: bool = False) -> dict:
     """Per method, the search setting with the highest mean final return over the search seeds."""
     best = {}
+    seeds = SEARCH_SEEDS[:1] if quick else SEARCH_SEEDS
     for m in METHODS:
         scores = []
-        for s in GRID[m]:
+        grid = GRID[m][:1] if quick else GRID[m]
+        for s in grid:
             vals = [r["final_return"] for r in rows if r["stage"] == "search" and r["method"] == m
-                    and r["setting"] == s and r["seed"] in SEARCH_SEEDS]
-            if len(vals) == len(SEARCH_SEEDS):
+                    and r["setting"] == s and r["seed"] in seeds]
+            if len(vals) == len(seeds):
                 scores.append((float(np.mean(vals)), s))
-        if len(scores) == len(GRID[m]):
+        if len(scores) == len(grid):
             best[m] = max(scores, key=lambda x: x[0])[1]
     return best
 
 
-def jobs(stage: str, rows: list[dict], methods) -> list[tuple]:
+def jobs(stage: str, rows: list[dict], methods, quick: bool = False) -> list[tuple]:
+    search_seeds, final_seeds = (SEARCH_SEEDS[:1], FINAL_SEEDS[:1]) if quick else (SEARCH_SEEDS, FINAL_SEEDS)
     if stage == "search":
-        return [(m, s, seed, 1.0) for m in methods for s in GRID[m] for seed in SEARCH_SEEDS]
-    best = best_settings(rows)
+        return [(m, s, seed, 1.0) for m in methods for s in (GRID[m][:1] if quick else GRID[m]) for seed in search_seeds]
+    best = best_settings(rows, quick)
     missing = [m for m in methods if m not in best]
     if missing:
         raise SystemExit(f"the search is not complete for {missing}: run the 'search' stage first")
     scales = (1.0,) if stage == "final" else (0.3, 3.0)
-    return [(m, best[m], seed, sc) for m in methods for sc in scales for seed in FINAL_SEEDS]
+    return [(m, best[m], seed, sc) for m in methods for sc in scales for seed in final_seeds]
 
 
-def main(argv=None) -> None:
+# -- report ---------------------------------------------------------------------------------------
+def _fmt(ci: tuple[float, float, float], digits: int = 1) -> str:
+    return f"{ci[0]:.{digits}f} [{ci[1]:.{digits}f}, {ci[2]:.{digits}f}]"
+
+
+def _setting(s: dict) -> str:
+    return ", ".join(f"{k} {v:g}" for k, v in s.items())
+
+
+def _group(rows, stage):
+    groups: dict = {}
+    for r in rows:
+        if r["stage"] == stage:
+            groups.setdefault((r["method"], _setting(r["setting"]), r["lr_scale"]), []).append(r)
+    return groups
+
+
+def table(rows, stage: str) -> str:
+    lines = ["| method | setting | lr x | seeds | mean return | IQM return | seeds >= 475 | first curve point >= 475 (median frames, n seeds) | train s/run |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for (method, setting, scale), rs in sorted(_group(rows, stage).items()):
+        ret = np.array([r["final_return"] for r in rs])
+        solved = [r["solved_at_frames"] for r in rs if r["solved_at_frames"] is not None]
+        frames = f"{int(np.median(solved))} (n={len(solved)})" if solved else "-"
+        lines.append(f"| {method} | {setting} | {scale:g} | {len(rs)} | {_fmt(mean_ci(ret))} | {_fmt(iqm_ci(ret))} | "
+                     f"{int((ret >= SOLVED).sum())}/{len(rs)} | {frames} | {np.mean([r['train_s'] for r in rs]):.0f} |")
+    return "\n".join(lines)
+
+
+def curves(rows, path: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7.5, 4.5))
+    for (method, setting, scale), rs in sorted(_group(rows, "final").items()):
+        frames = [c["frames"] for c in rs[0]["curve"]]
+        n = min(len(r["curve"]) for r in rs)
+        y = np.array([[c["eval_return"] for c in r["curve"][:n]] for r in rs])
+        lo, hi = np.percentile(y, [25, 75], axis=0)
+        ax.plot(frames[:n], y.mean(0), label=f"{method} ({setting}; {len(rs)} seeds)")
+        ax.fill_between(frames[:n], lo, hi, alpha=0.2)
+    ax.axhline(SOLVED, color="k", lw=0.8, ls="--", label="475")
+    ax.set_xlabel("frames")
+    ax.set_ylabel("greedy return (20 episodes)")
+    ax.set_title("CartPole-v1: mean over seeds, band = interquartile range")
+    ax.legend(fontsize=8, loc="lower right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def report(rows: list[dict], out_dir: str, figures: str) -> list[str]:
+    """Write ``out_dir/tables.md`` and ``figures/cartpole_curves.png``; return the paths."""
+    parts = []
+    for stage in ("search", "final", "robust"):
+        if any(r["stage"] == stage for r in rows):
+            parts.append(f"### {stage}\n\n{table(rows, stage)}\n")
+    md = os.path.join(out_dir, "tables.md")
+    with open(md, "w") as f:
+        f.write("\n".join(parts))
+    written = [md]
+    if any(r["stage"] == "final" for r in rows):
+        os.makedirs(figures, exist_ok=True)
+        png = os.path.join(figures, "cartpole_curves.png")
+        curves(rows, png)
+        written.append(png)
+    print("\n".join(parts))
+    return written
+
+
+def main(argv=None) -> list[str]:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("stage", choices=("search", "final", "robust", "report"), help="which stage to run")
-    p.add_argument("--out", default="outputs/neural_study/runs.jsonl", help="JSON-lines results file (appended)")
-    p.add_argument("--methods", default=",".join(METHODS), help=f"comma list of {METHODS} (default: all)")
-    p.add_argument("--shard", default="0/1", help="i/n: run every n-th job starting at i (default 0/1)")
-    p.add_argument("--frames", type=int, default=FRAMES, help=f"frames per run (default {FRAMES})")
+    p.add_argument("stages", nargs="*", default=["search", "final", "robust", "report"],
+                   help="stages to run, in order: search, final, robust, report (default: all four)")
+    p.add_argument("--out", default="outputs/neural_cartpole",
+                   help="folder of runs.jsonl (appended, resumed) and tables.md (default outputs/neural_cartpole)")
+    p.add_argument("--figures", default=None, help="folder for cartpole_curves.png (default: --out)")
+    p.add_argument("--methods", default=",".join(METHODS), help=f"comma list of {', '.join(METHODS)} (default: all)")
+    p.add_argument("--shard", default="0/1", help="i/n: run every n-th job of a stage starting at i (default 0/1)")
+    p.add_argument("--frames", type=int, default=None, help=f"frames per run (default {FRAMES}; --quick 4096)")
+    p.add_argument("--quick", action="store_true",
+                   help="smoke run: 4096 frames, the first setting of each grid, one search and one final seed")
     a = p.parse_args(argv)
-    torch.set_num_threads(1)
-    if a.stage == "report":
-        from neural_study_report import report  # noqa: E402  (benchmarks/ on sys.path)
-
-        rows = load(a.out)
-        used = [r for r in rows if r["stage"] != "search" or r["seed"] in SEARCH_SEEDS]
-        if len(used) < len(rows):
-            print(f"({len(rows) - len(used)} search run(s) on seeds outside {SEARCH_SEEDS} left out)")
-        report(used, a.out)
-        return
+    for st in a.stages:
+        if st not in ("search", "final", "robust", "report"):
+            p.error(f"unknown stage {st!r}; valid: search, final, robust, report")
     methods = [m for m in a.methods.split(",") if m]
     for m in methods:
         if m not in METHODS:
-            raise SystemExit(f"unknown method {m!r}; valid: {METHODS}")
-    i, n = (int(x) for x in a.shard.split("/"))
-    os.makedirs(os.path.dirname(a.out) or ".", exist_ok=True)
-    rows = load(a.out)
-    done = {_key(r["method"], r["setting"], r["seed"], r["lr_scale"], r["stage"]) for r in rows}
-    todo = [j for j in jobs(a.stage, rows, methods) if _key(*j, a.stage) not in done][i::n]
-    print(f"{a.stage}: {len(todo)} runs to do (shard {a.shard})", flush=True)
-    for method, setting, seed, scale in todo:
-        res = run(method, setting, seed, a.frames, scale)
-        res["stage"] = a.stage
-        with open(a.out, "a") as f:
-            f.write(json.dumps(res) + "\n")
-        print(f"{method} {setting} seed {seed} lr x{scale}: return {res['final_return']:.1f}, "
-              f"solved at {res['solved_at_frames']}, {res['train_s']:.0f} s", flush=True)
-    print(f"wrote {a.out}")
+            p.error(f"unknown method {m!r}; valid: {', '.join(METHODS)}")
+    try:
+        i, n = (int(x) for x in a.shard.split("/"))
+        assert 0 <= i < n
+    except (ValueError, AssertionError):
+        p.error(f"--shard must be i/n with 0 <= i < n, got {a.shard!r}")
+    frames = a.frames or (4096 if a.quick else FRAMES)
+    torch.set_num_threads(1)
+    os.makedirs(a.out, exist_ok=True)
+    path = os.path.join(a.out, "runs.jsonl")
+    written = []
+    for stage in a.stages:
+        rows = load(path)
+        if stage == "report":
+            seeds = SEARCH_SEEDS[:1] if a.quick else SEARCH_SEEDS
+            used = [r for r in rows if r["stage"] != "search" or r["seed"] in seeds]
+            if len(used) < len(rows):
+                print(f"({len(rows) - len(used)} search run(s) on seeds outside {seeds} left out)")
+            written += report(used, a.out, a.figures or a.out)
+            continue
+        done = {_key(r["method"], r["setting"], r["seed"], r["lr_scale"], r["stage"]) for r in rows}
+        todo = [j for j in jobs(stage, rows, methods, a.quick) if _key(*j, stage) not in done][i::n]
+        print(f"{stage}: {len(todo)} runs to do (shard {a.shard})", flush=True)
+        for method, setting, seed, scale in todo:
+            res = run(method, setting, seed, frames, scale)
+            res["stage"] = stage
+            with open(path, "a") as f:
+                f.write(json.dumps(res) + "\n")
+            print(f"{method} {setting} seed {seed} lr x{scale}: return {res['final_return']:.1f}, "
+                  f"first 475 at {res['solved_at_frames']} frames, {res['train_s']:.0f} s", flush=True)
+        if path not in written:
+            written.append(path)
+    print("wrote " + ", ".join(written))
+    return written
 
 
 if __name__ == "__main__":
-    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
     main()
