@@ -49,6 +49,7 @@ N_ENVS, STEPS = 8, 128            # 1024 frames per batch
 EPOCHS, MINIBATCHES = 4, 4
 SEARCH_SEEDS = (100, 101)  # a third seed (102) was dropped for time after 1 run; that run is kept, unused
 FINAL_SEEDS = tuple(range(1000, 1010))
+ROBUST_SEEDS = FINAL_SEEDS[:5]  # cut from 10 for time after 19 qirl runs; those extra runs are kept, unused
 GRID = {  # fixed before the search: lr x method knob
     "qirl": [{"lr": lr, "k": k} for lr in (5e-4, 2e-3) for k in (0.5, 2.0)],
     "amp-ppo": [{"lr": lr, "ent": e} for lr in (5e-4, 2e-3) for e in (0.0, 0.01)],
@@ -262,7 +263,8 @@ def jobs(stage: str, rows: list[dict], methods, quick: bool = False) -> list[tup
     if missing:
         raise SystemExit(f"the search is not complete for {missing}: run the 'search' stage first")
     scales = (1.0,) if stage == "final" else (0.3, 3.0)
-    return [(m, best[m], seed, sc) for m in methods for sc in scales for seed in final_seeds]
+    seeds = final_seeds if stage == "final" or quick else ROBUST_SEEDS
+    return [(m, best[m], seed, sc) for m in methods for sc in scales for seed in seeds]
 
 
 # -- report ---------------------------------------------------------------------------------------
@@ -371,9 +373,11 @@ def main(argv=None) -> list[str]:
         rows = load(path)
         if stage == "report":
             seeds = SEARCH_SEEDS[:1] if a.quick else SEARCH_SEEDS
-            used = [r for r in rows if r["stage"] != "search" or r["seed"] in seeds]
+            used = [r for r in rows if (r["stage"] != "search" or r["seed"] in seeds)
+                    and (r["stage"] != "robust" or a.quick or r["seed"] in ROBUST_SEEDS)]
             if len(used) < len(rows):
-                print(f"({len(rows) - len(used)} search run(s) on seeds outside {seeds} left out)")
+                print(f"({len(rows) - len(used)} run(s) on search seeds outside {seeds} or robust seeds outside "
+                      f"{ROBUST_SEEDS} left out)")
             written += report(used, a.out, a.figures or a.out)
             continue
         done = {_key(r["method"], r["setting"], r["seed"], r["lr_scale"], r["stage"]) for r in rows}
