@@ -1,0 +1,79 @@
+"""Pilot: the CartPole-selected setting of each on-policy method, transferred unchanged to the reduced
+corridor task (room north 0, 16 robots; benchmarks/neural_comparison.py's make_env), 2e5 frames.
+
+Methods: qirl (AmplificationLoss lr 2e-3, k 2), amp-ppo (ClipPPOLoss on the amplitude actor, lr 5e-4,
+entropy 0.01), ppo (ClipPPOLoss, Categorical logits, lr 5e-4, entropy 0), all with
+``qirl_torch.neural.train_on_policy`` (2048-frame batches, 4 x 4 minibatches, GAE 0.99/0.95, lr decay,
+clip 0.5). Greedy success of 32 evaluation robots (env seed 10 000 + seed), first episode.
+
+    OMP_NUM_THREADS=1 python benchmarks/neural_corridor_pilot.py --seeds 0,1 --out outputs/corridor_pilot.jsonl
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+
+import torch
+from torch import nn
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+SETTINGS = {"qirl": {"lr": 2e-3, "k": 2.0}, "amp-ppo": {"lr": 5e-4, "ent": 0.01}, "ppo": {"lr": 5e-4, "ent": 0.0}}
+
+
+def run(method: str, seed: int, frames: int) -> dict:
+    import neural_comparison as nc
+    import qirl_torch.neural as qn
+    from tensordict.nn import TensorDictModule
+    from torchrl.modules import ProbabilisticActor
+    from torchrl.objectives import ClipPPOLoss
+
+    torch.manual_seed(seed)
+    env = nc.make_env("corridor", 16, seed)
+    spec = env.observation_spec["observation"]
+    s = SETTINGS[method]
+    if method == "ppo":
+        actor = ProbabilisticActor(TensorDictModule(nc.mlp(spec, env.action_spec.space.n, 64), ["observation"], ["logits"]),
+                                   in_keys=["logits"], distribution_class=torch.distributions.Categorical,
+                                   spec=env.action_spec, return_log_prob=True)
+    else:
+        actor = qn.amplitude_actor(env, hidden=(64, 64), seed=seed)
+    critic = qn.value_operator(qn.ValueNetwork.from_spec(spec, hidden=(64, 64)))
+    if method == "qirl":
+        loss = qn.AmplificationLoss(actor, critic, k=s["k"], kappa_max=0.95)
+    else:
+        loss = ClipPPOLoss(actor, critic, entropy_coeff=s["ent"], normalize_advantage=True)
+    loss.make_value_estimator(gamma=0.99, lmbda=0.95)
+    opt = torch.optim.Adam(loss.parameters(), lr=s["lr"], eps=1e-5)
+    t0 = time.time()
+    qn.train_on_policy(env, actor, loss, opt, total_frames=frames, frames_per_batch=2048,
+                       generator=torch.Generator().manual_seed(seed))
+    train_s = time.time() - t0
+    ev = qn.evaluate_policy(nc.make_env("corridor", 32, 10_000 + seed), actor)
+    return {"method": method, "seed": seed, "frames": frames, "setting": s, "train_s": train_s,
+            "success": float(ev["success"].float().mean()), "collision": float(ev["collision"].float().mean())}
+
+
+def main(argv=None) -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--methods", default=",".join(SETTINGS), help=f"comma list of {', '.join(SETTINGS)}")
+    p.add_argument("--seeds", default="0,1", help="comma list of seeds (default 0,1)")
+    p.add_argument("--frames", type=int, default=200_000, help="frames per run (default 2e5)")
+    p.add_argument("--out", default="outputs/corridor_pilot.jsonl", help="JSON-lines file (appended)")
+    a = p.parse_args(argv)
+    torch.set_num_threads(1)
+    os.makedirs(os.path.dirname(a.out) or ".", exist_ok=True)
+    for seed in [int(x) for x in a.seeds.split(",")]:
+        for m in a.methods.split(","):
+            res = run(m, seed, a.frames)
+            with open(a.out, "a") as f:
+                f.write(json.dumps(res) + "\n")
+            print(json.dumps(res), flush=True)
+    print(f"wrote {a.out}")
+
+
+if __name__ == "__main__":
+    main()
