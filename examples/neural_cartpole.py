@@ -113,15 +113,14 @@ def _train_returns(batch, ep_ret: torch.Tensor, out: list) -> None:
 
 def run_on_policy(method: str, seed: int, lr: float, frames: int, k: float = 1.0, ent: float = 0.0,
                   eval_every: int = 10) -> dict:
+    """One run of qirl / amp-ppo / ppo on the library's loop, ``qirl_torch.neural.train_on_policy``."""
     import qirl_torch.neural as qn
     from tensordict.nn import TensorDictModule
-    from torchrl.collectors import Collector
     from torchrl.modules import ProbabilisticActor, ValueOperator
     from torchrl.objectives import ClipPPOLoss
-    from torchrl.objectives.value import GAE
+    from torchrl.objectives.utils import ValueEstimators
 
     torch.manual_seed(seed)
-    gen = torch.Generator().manual_seed(seed)
     env = make_env(N_ENVS, seed)
     if method == "ppo":
         logits = TensorDictModule(mlp(4, 2), ["observation"], ["logits"])
@@ -134,38 +133,28 @@ def run_on_policy(method: str, seed: int, lr: float, frames: int, k: float = 1.0
         loss = qn.AmplificationLoss(actor, critic, k=k, kappa_max=0.95)
     else:
         loss = ClipPPOLoss(actor, critic, clip_epsilon=0.2, entropy_coeff=ent, normalize_advantage=True)
-    gae = GAE(gamma=0.99, lmbda=0.95, value_network=critic, average_gae=False)
+    loss.make_value_estimator(ValueEstimators.GAE, gamma=0.99, lmbda=0.95, average_gae=False)
     opt = torch.optim.Adam(loss.parameters(), lr=lr, eps=1e-5)
     fpb = N_ENVS * STEPS
     n_batches = frames // fpb
-    collector = Collector(env, actor, frames_per_batch=fpb, total_frames=n_batches * fpb,
-                          auto_register_policy_transforms=False)
-    curve, train_returns, ep_ret, seen, t0 = [], [], torch.zeros(N_ENVS), 0, time.time()
-    eval_s = 0.0
-    for i, batch in enumerate(collector):
-        seen += batch.numel()
+    curve, train_returns, ep_ret, seen = [], [], torch.zeros(N_ENVS), [0]
+    eval_s = [0.0]
+
+    def record(i, batch, losses):  # training returns every batch, a greedy curve point every eval_every
+        seen[0] += batch.numel()
         _train_returns(batch, ep_ret, train_returns)
-        for group in opt.param_groups:
-            group["lr"] = lr * (1 - i / n_batches)
-        with torch.no_grad():
-            gae(batch)
-        flat = batch.reshape(-1)
-        for _ in range(EPOCHS):
-            for idx in torch.randperm(flat.numel(), generator=gen).chunk(MINIBATCHES):
-                out = loss(flat[idx])
-                total = sum(v for key, v in out.items() if key.startswith("loss_"))
-                opt.zero_grad()
-                total.backward()
-                nn.utils.clip_grad_norm_(loss.parameters(), 0.5)
-                opt.step()
         if (i + 1) % eval_every == 0 or i + 1 == n_batches:
             te = time.time()
             recent = train_returns[-20:]
-            curve.append({"frames": seen, "eval_return": evaluate(actor, 20, 20_000 + seed + i),
+            curve.append({"frames": seen[0], "eval_return": evaluate(actor, 20, 20_000 + seed + i),
                           "train_return": sum(recent) / max(len(recent), 1)})
-            eval_s += time.time() - te
-    collector.shutdown()
-    train_s = time.time() - t0 - eval_s
+            eval_s[0] += time.time() - te
+
+    t0 = time.time()
+    qn.train_on_policy(env, actor, loss, opt, total_frames=n_batches * fpb, frames_per_batch=fpb, epochs=EPOCHS,
+                       minibatches=MINIBATCHES, max_grad_norm=0.5, generator=torch.Generator().manual_seed(seed),
+                       callback=record)
+    train_s = time.time() - t0 - eval_s[0]
     return {"final_return": evaluate(actor, 100, 10_000 + seed), "train_s": train_s, "curve": curve}
 
 
