@@ -100,6 +100,19 @@ def amplification_target(amplitudes: torch.Tensor, action: torch.Tensor, evidenc
     return _match_to(amplitudes, chosen, t, cap)
 
 
+def _read_action(td: TensorDictBase, key) -> torch.Tensor:
+    """The batch's actions as int64 indices ``[*batch]`` (one-hot ``[*batch, A]`` is read by argmax);
+    TypeError for a non-integer dtype, ValueError for a wrong shape."""
+    action = td.get(key)
+    if action.is_floating_point() or action.is_complex() or action.dtype == torch.bool:
+        raise TypeError(f"action must be an integer tensor, got dtype {action.dtype}")
+    if action.ndim == td.ndim + 1:
+        action = action.argmax(-1)
+    if tuple(action.shape) != tuple(td.batch_size):
+        raise ValueError(f"action must have shape {tuple(td.batch_size)}, got {tuple(action.shape)}")
+    return action.to(torch.int64)
+
+
 def infidelity(target: torch.Tensor, amplitudes: torch.Tensor) -> torch.Tensor:
     """1 - |<target|amplitudes>|^2 per row: real ``[...]`` from two complex ``[..., A]`` unit rows."""
     overlap = (target.conj() * amplitudes).sum(-1)
@@ -212,15 +225,8 @@ class NeuralQiRLLoss(LossModule):
                 raise KeyError(f"the batch has no entry {key!r}; keys present: {sorted(map(str, td.keys(True, True)))}")
         if td.ndim < 1:
             raise ValueError("the batch must have at least one dimension ([*B, T] or [N]), got batch_size []")
-        action = td.get(k.action)
+        action = _read_action(td, k.action)
         A = self.amplitude_network.num_actions
-        if action.is_floating_point() or action.is_complex() or action.dtype == torch.bool:
-            raise TypeError(f"action must be an integer tensor, got dtype {action.dtype}")
-        if action.ndim == td.ndim + 1:
-            action = action.argmax(-1)
-        if tuple(action.shape) != tuple(td.batch_size):
-            raise ValueError(f"action must have shape {tuple(td.batch_size)}, got {tuple(action.shape)}")
-        action = action.to(torch.int64)
         if self.check_inputs:
             from .networks import _check_obs
 
@@ -391,16 +397,6 @@ class AmplificationLoss(LossModule):
         keys = [k.observation, k.action, k.amplitudes, k.advantage, k.value_target]
         return keys + ([k.action_mask] if k.action_mask is not None else [])
 
-    def _action(self, td: TensorDictBase) -> torch.Tensor:
-        action = td.get(self.tensor_keys.action)
-        if action.is_floating_point() or action.is_complex() or action.dtype == torch.bool:
-            raise TypeError(f"action must be an integer tensor, got dtype {action.dtype}")
-        if action.ndim == td.ndim + 1:
-            action = action.argmax(-1)
-        if tuple(action.shape) != tuple(td.batch_size):
-            raise ValueError(f"action must have shape {tuple(td.batch_size)}, got {tuple(action.shape)}")
-        return action.to(torch.int64)
-
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
         k = self.tensor_keys
         for key in (k.observation, k.action, k.amplitudes, k.advantage, k.value_target):
@@ -408,7 +404,7 @@ class AmplificationLoss(LossModule):
                 hint = " (run the value estimator first: loss.value_estimator(batch))" if key in (k.advantage, k.value_target) else ""
                 raise KeyError(f"the batch has no entry {key!r}{hint}; keys present: "
                                f"{sorted(map(str, tensordict.keys(True, True)))}")
-        action = self._action(tensordict)
+        action = _read_action(tensordict, k.action)
         old = tensordict.get(k.amplitudes)
         if not old.is_complex():
             old = torch.view_as_complex(old.contiguous())

@@ -15,6 +15,15 @@ from tensordict.nn.probabilistic import InteractionType, set_interaction_type
 __all__ = ["train_neural_qirl", "train_on_policy", "evaluate_policy"]
 
 
+def _descend(optimizer, params, losses, max_grad_norm) -> None:
+    """One optimiser step on the sum of the ``loss_*`` entries, gradient norm clipped over ``params``."""
+    optimizer.zero_grad()
+    sum(v for key, v in losses.items() if key.startswith("loss_")).backward()
+    if max_grad_norm is not None:
+        torch.nn.utils.clip_grad_norm_(params, max_grad_norm)
+    optimizer.step()
+
+
 def train_neural_qirl(env, actor, loss_module, optimizer, *, total_frames: int, frames_per_batch: int,
                       replay_buffer=None, updates_per_batch: int = 1, minibatch_size: int | None = None,
                       target_updater=None, max_grad_norm: float | None = 1.0, callback=None) -> list[dict]:
@@ -51,11 +60,7 @@ def train_neural_qirl(env, actor, loss_module, optimizer, *, total_frames: int, 
             for _ in range(updates_per_batch):
                 data: TensorDictBase = batch if replay_buffer is None else replay_buffer.sample(minibatch_size)
                 losses = loss_module(data)
-                optimizer.zero_grad()
-                loss_module.total(losses).backward()
-                if max_grad_norm is not None:
-                    torch.nn.utils.clip_grad_norm_(params, max_grad_norm)
-                optimizer.step()
+                _descend(optimizer, params, losses, max_grad_norm)
                 if target_updater is not None:
                     target_updater.step()
             row = {key: float(v.detach()) for key, v in losses.items()}
@@ -115,11 +120,7 @@ def train_on_policy(env, actor, loss_module, optimizer, *, total_frames: int, fr
             for _ in range(epochs):
                 for idx in torch.randperm(flat.numel(), generator=generator).chunk(minibatches):
                     losses = loss_module(flat[idx])
-                    optimizer.zero_grad()
-                    sum(v for key, v in losses.items() if key.startswith("loss_")).backward()
-                    if max_grad_norm is not None:
-                        torch.nn.utils.clip_grad_norm_(params, max_grad_norm)
-                    optimizer.step()
+                    _descend(optimizer, params, losses, max_grad_norm)
             row = {key: float(v.detach()) for key, v in losses.items() if v.numel() == 1}
             row["frames"] = frames
             history.append(row)
