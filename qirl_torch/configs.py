@@ -16,6 +16,7 @@ docs/results-robustness.md.
 | ``"judged-fast"`` | as "judged" with kappa = 0.5 | ours |
 | ``"judged-action"`` | Q-learning judges; the chosen action is amplified or shrunk (phase matching) a fraction kappa = 0.2 of the way to its epsilon-greedy probability (1 - epsilon)[a in G]/|G| + epsilon/|A(s)|; offset- and scale-invariant, per-action floor epsilon/|A(s)| | ours (issue 12) |
 | ``"judged-action-fast"`` | as "judged-action" with kappa = 0.5 | ours |
+| ``"judged-boltzmann"`` | Q-learning judges; the chosen action is amplified or shrunk a fraction kappa = 0.2 of the way to its Boltzmann probability softmax(Q(s, .)/tau)_a (tau = ``hp.temperature``): random where Q values are close, not next to an obstacle; offset-invariant, not scale-invariant | ours (issue 13: goal navigation, docs/results-navigation.md) |
 """
 
 from __future__ import annotations
@@ -65,7 +66,7 @@ class MatchedQiRL(QiRL):
 
 
 CONFIGURATIONS = ("paper", "paper+cap", "matched", "matched+shrink", "matched-soft", "judged", "judged-fast",
-                  "judged-action", "judged-action-fast")
+                  "judged-action", "judged-action-fast", "judged-boltzmann")
 
 #: The library's default configuration: the best QiRL configuration on the standard tasks and the
 #: chain family (docs/results-standard-tasks.md, docs/results-robustness.md); "matched+shrink"
@@ -89,7 +90,8 @@ def make_qirl(name: str = DEFAULT_CONFIGURATION, dtype: torch.dtype = torch.comp
         from .judged import JudgedQiRL
 
         return JudgedQiRL(kappa=0.5 if name.endswith("-fast") else 0.2, dtype=dtype,
-                          target="action" if name.startswith("judged-action") else "set")
+                          target="action" if name.startswith("judged-action") else
+                          "boltzmann" if name == "judged-boltzmann" else "set")
     raise ValueError(f"unknown QiRL configuration {name!r}; known: {CONFIGURATIONS}")
 
 
@@ -98,7 +100,8 @@ def config_hyperparameters(name: str = DEFAULT_CONFIGURATION) -> dict:
 
     (The matched configurations choose their phases per update; phi1/phi2 are unused there.
     Their schedules read the per-learner ``hp.k`` as the coefficient of the evidence r + V(s').
-    The judged configurations read ``hp.epsilon`` as their exploration floor and ignore k.)
+    The judged configurations read ``hp.epsilon`` as their exploration floor and ignore k;
+    "judged-boltzmann" reads ``hp.temperature`` instead.)
     """
     if name not in CONFIGURATIONS:
         raise ValueError(f"unknown QiRL configuration {name!r}; known: {CONFIGURATIONS}")

@@ -40,13 +40,13 @@ from __future__ import annotations
 import torch
 
 from .amplitudes import probabilities
-from .baselines import _greedy_set, q_learning_update_
+from .baselines import _greedy_set, q_learning_update_, selection_probabilities
 from .hyperparameters import Hyperparameters
 from .phase_matching import DEFAULT_MAX_ITERATIONS, _match_to
 from .qirl import QiRL
 
 
-TARGETS = ("set", "action")
+TARGETS = ("set", "action", "boltzmann")
 
 
 class JudgedQiRL(QiRL):
@@ -60,7 +60,11 @@ class JudgedQiRL(QiRL):
         target: ``"set"``: the greedy set moves to its epsilon-greedy probability (step 3 (ii));
             ``"action"``: the chosen action a moves a fraction kappa of the way to its own
             epsilon-greedy probability (1 - epsilon) [a in G] / |G| + epsilon / |A(s)| (so in the
-            limit every action keeps epsilon / |A(s)|: a per-action floor).
+            limit every action keeps epsilon / |A(s)|: a per-action floor);
+            ``"boltzmann"``: the chosen action a moves a fraction kappa of the way to its Boltzmann
+            probability softmax(Q(s, .) / tau)_a over A(s) (tau = ``hp.temperature``), so the
+            amplitudes explore where the Q values are close and not where they are far apart,
+            as Q-learning with Boltzmann selection does (scale-dependent through tau; offset-invariant).
     """
 
     name = "qirl_judged"
@@ -115,9 +119,13 @@ class JudgedQiRL(QiRL):
         if self.target == "set":
             moved = greedy
             goal = (1 - eps) + eps * n_greedy / n_valid
-        else:  # the chosen action, to its epsilon-greedy probability
+        elif self.target == "action":  # the chosen action, to its epsilon-greedy probability
             moved = torch.nn.functional.one_hot(action, power.shape[-1]).bool()
             goal = torch.where(greedy.gather(-1, action.unsqueeze(-1)).squeeze(-1), (1 - eps) / n_greedy, 0.0) + eps / n_valid
+        else:  # the chosen action, to its Boltzmann probability
+            moved = torch.nn.functional.one_hot(action, power.shape[-1]).bool()
+            boltzmann = selection_probabilities(q[rows, obs].to(torch.float64), valid, "boltzmann", hp)
+            goal = boltzmann.gather(-1, action.unsqueeze(-1)).squeeze(-1)
         g = torch.where(moved, power, 0).sum(-1).to(torch.float64) / power.sum(-1).to(torch.float64)
         target = (g + self.kappa * (goal - g)).clamp(0, 1)
         after = _match_to(before, moved, target, DEFAULT_MAX_ITERATIONS)

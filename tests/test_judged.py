@@ -60,6 +60,9 @@ def _loop_oracle(mdp, hp_row, actions, kappa, E, M, moved="set"):
         if moved == "action":  # the chosen action alone, to its epsilon-greedy probability
             T = (1 - eps) / len(G) * (a in G) + eps / len(valid)
             G = [a]
+        elif moved == "boltzmann":  # the chosen action alone, to its softmax(Q / tau) probability
+            T = math.exp(Q[s, a] / hp_row["temperature"]) / sum(math.exp(Q[s, x] / hp_row["temperature"]) for x in valid)
+            G = [a]
         else:
             T = (1 - eps) + eps * len(G) / len(valid)
         g = sum(P[s, x] for x in G)
@@ -75,18 +78,18 @@ def _loop_oracle(mdp, hp_row, actions, kappa, E, M, moved="set"):
     return Q, P
 
 
-@pytest.mark.parametrize("target", ["set", "action"])
+@pytest.mark.parametrize("target", ["set", "action", "boltzmann"])
 @pytest.mark.parametrize("kappa", [0.2, 1.0])
 def test_learner_equals_a_plain_loop(kappa, target):
     mdp = small_chain()
-    hp = Hyperparameters.create(1, eta=0.3, gamma=0.9, epsilon=0.2, seed=3)
+    hp = Hyperparameters.create(1, eta=0.3, gamma=0.9, epsilon=0.2, temperature=0.7, seed=3)
     lr = TabularLearner(mdp, JudgedQiRL(kappa, dtype=torch.complex128, target=target), hp, 6, 15,
                         value_dtype=torch.float64)
     assert lr.backend == "readable"  # complex128: neither fast path knows it
     actions = []
     while not bool(lr.state["finished"].all()):
         actions.append(int(lr.step()["action"][0]))
-    row = dict(eta=0.3, gamma=0.9, epsilon=0.2, start_state=0)
+    row = dict(eta=0.3, gamma=0.9, epsilon=0.2, temperature=0.7, start_state=0)
     Q, P = _loop_oracle(mdp, row, actions, kappa, 6, 15, target)
     np.testing.assert_allclose(lr.tables["q"][0].numpy(), Q, atol=1e-12)
     np.testing.assert_allclose(probabilities(lr.tables["amplitudes"][0]).numpy()[:-1], P[:-1], atol=1e-9)
@@ -154,14 +157,14 @@ def test_runs_in_the_torchrl_collector_path_as_the_learner_does():
         assert torch.equal(tables.core_tables()[key], value), key
 
 
-@pytest.mark.parametrize("name", ["judged", "judged-fast", "judged-action", "judged-action-fast"])
+@pytest.mark.parametrize("name", ["judged", "judged-fast", "judged-action", "judged-action-fast", "judged-boltzmann"])
 @pytest.mark.parametrize("make_mdp", [small_chain, lambda: random_mdp(seed=2), lambda: random_mdp(10, 4, 3, seed=7)])
 def test_native_kernel_matches_the_readable_path(name, make_mdp):
     """The C kernel's reinforce_judged against the readable JudgedQiRL: same records, tables to 1e-6;
     "auto" takes the kernel."""
     mdp = make_mdp()
     hp = Hyperparameters.create(16, seed=torch.arange(16), eta=torch.linspace(0.05, 0.5, 16), epsilon=0.1,
-                                gamma=0.95)
+                                gamma=0.95, temperature=torch.linspace(0.1, 2.0, 16))
     a = TabularLearner(mdp, make_qirl(name), hp, 8, 30, backend="readable").run()
     native = TabularLearner(mdp, make_qirl(name), hp, 8, 30)
     assert native.backend == "native"

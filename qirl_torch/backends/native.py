@@ -476,7 +476,7 @@ def set_algorithm(job: _Job, alg, hp) -> None:
     if isinstance(alg, JudgedQiRL):
         job.algorithm = _ALG["judged"]
         job.kappa_up, job.max_iterations = alg.kappa, DEFAULT_MAX_ITERATIONS
-        job.target_kind = {"set": 0, "action": 1}[alg.target]
+        job.target_kind = {"set": 0, "action": 1, "boltzmann": 2}[alg.target]
     elif is_matched(alg):
         job.algorithm = _ALG["matched"]
         ts = alg.target_schedule

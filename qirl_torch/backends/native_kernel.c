@@ -39,7 +39,7 @@ enum { SCHED_PAPER = 0, SCHED_TRUNCATED = 1 };
 enum { WRAP_CAP = 0, WRAP_CLAMP = 1 };
 enum { TARGET_UP = 0, TARGET_SIGNED = 1 };
 /* judged.JudgedQiRL's target (in target_kind): the greedy set's, or the chosen action's */
-enum { JUDGED_SET = 0, JUDGED_ACTION = 1 };
+enum { JUDGED_SET = 0, JUDGED_ACTION = 1, JUDGED_BOLTZMANN = 2 };
 
 /* The Job struct, defined once: JOB_FIELDS(F, ARR) lists every field in order as F(type, name) or
  * ARR(type, name, length). It declares the struct and produces the exported field names, offsets
@@ -331,9 +331,10 @@ static int64_t reinforce_matched(const Job *j, float *row, const float *power, i
 /* judged.JudgedQiRL's amplification, after the Q update of (s, action), kappa in kappa_up:
    JUDGED_SET: the greedy set G of Q(s, .) over A(s) to g + kappa (T - g), T = (1 - eps) + eps |G| / |A(s)|;
    JUDGED_ACTION: the chosen action to p + kappa (T_a - p), T_a its epsilon-greedy probability
-   (1 - eps) [a in G] / |G| + eps / |A(s)| */
+   (1 - eps) [a in G] / |G| + eps / |A(s)|;
+   JUDGED_BOLTZMANN: the same with T_a = softmax(Q(s, .) / temp)_a over A(s) (as select_action's) */
 static int64_t reinforce_judged(const Job *j, float *row, const float *power, const float *qrow, const uint8_t *mask,
-                                int64_t action, double eps) {
+                                int64_t action, double eps, double temp) {
     int64_t A = j->A, n_valid = 0, n_greedy = 0;
     double best = -INFINITY;
     for (int64_t a = 0; a < A; a++)
@@ -347,8 +348,15 @@ static int64_t reinforce_judged(const Job *j, float *row, const float *power, co
         total += power[a];
         in_set += good[a] ? power[a] : 0.0f;
     }
-    if (j->target_kind == JUDGED_ACTION) {
+    if (j->target_kind == JUDGED_ACTION || j->target_kind == JUDGED_BOLTZMANN) {
         double t_a = (good[action] ? (1 - eps) / (double)n_greedy : 0.0) + eps / (double)n_valid;
+        if (j->target_kind == JUDGED_BOLTZMANN) { /* torch.softmax: exp(x - max) / sum */
+            double mx = -INFINITY, sum = 0.0;
+            for (int64_t a = 0; a < A; a++)
+                if (mask[a] && (double)qrow[a] / temp > mx) mx = (double)qrow[a] / temp;
+            for (int64_t a = 0; a < A; a++) sum += mask[a] ? exp((double)qrow[a] / temp - mx) : 0.0;
+            t_a = exp((double)qrow[action] / temp - mx) / sum;
+        }
         double p = (double)power[action] / (double)total;
         for (int64_t a = 0; a < A; a++) good[a] = a == action;
         return match_set_to(j, row, power, good, clampd(p + j->kappa_up * (t_a - p), 0.0, 1.0));
@@ -479,7 +487,8 @@ static inline int64_t learner_update(const Job *j, int64_t bi, float *row, const
         *delta = eta * td;
         Q[s * A + action] = q_sa + *delta;
         if (j->algorithm == ALG_JUDGED) {
-            err = reinforce_judged(j, row, power, Q + s * A, j->action_mask + s * A, action, j->epsilon[bi]);
+            err = reinforce_judged(j, row, power, Q + s * A, j->action_mask + s * A, action, j->epsilon[bi],
+                                   j->temperature[bi]);
             if (UNLIKELY(err)) Q[s * A + action] = q_sa, *bad = s; /* the row is untouched: undo the Q step too */
         }
     } else { /* TD(0) on V (value.td0_update_) */
