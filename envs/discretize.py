@@ -12,10 +12,14 @@ The paper does not say how 16 continuous ranges become a state of its table. Our
 3. **Bearing bins** (optional, ``bearing_sectors = G > 0``): the goal bearing ``b`` (from the
    observation's ``cos b, sin b`` columns) gets bin ``floor((b + pi / G) / (2 pi / G)) mod G``;
    bin 0 is centred on "goal straight ahead".
-4. **Index** (mixed radix, sector 0 least significant):
-   ``s = sum_j k_j K^j + K^S g``; ``num_states = K^S * max(G, 1)``.
+4. **Distance bins** (optional, ``distance_edges``, ``D = len(distance_edges) + 1`` bins): the goal
+   distance ``d`` (the observation's column after ``sin b``) gets bin ``#{edges <= d}``, as the
+   ranges do. Without it the states of the open field (every sector free) cover most of a map, and
+   progress towards the goal changes no state (docs/results-navigation.md).
+5. **Index** (mixed radix, sector 0 least significant):
+   ``s = sum_j k_j K^j + K^S (g + max(G, 1) d)``; ``num_states = K^S * max(G, 1) * D``.
 
-Defaults: 8 sectors x 3 bins = 6561 states (x 8 bearings = 52 488 for navigation); see
+Defaults: 8 sectors x 3 bins = 6561 states (x 8 bearings = 52 488 for navigation), no distance bins; see
 ``docs/envs.md`` for the edges we use per env and why.
 """
 
@@ -38,6 +42,10 @@ class RangeDiscretizer:
         bearing_sectors: ``G``; 0 ignores the goal.
         bearing_columns: observation columns of ``cos b`` and ``sin b`` (default ``N, N + 1``).
         sensor_angles: angles (radians) of the sensors, default ``2 pi i / N``.
+        distance_edges: increasing bin edges of the goal distance (the env's unit), or None (no
+            distance bins, ``D = 1``).
+        distance_column: observation column of the goal distance (default the column after
+            ``sin b``: ``bearing_columns[1] + 1``).
     """
 
     def __init__(
@@ -48,12 +56,20 @@ class RangeDiscretizer:
         bearing_sectors: int = 0,
         bearing_columns: tuple[int, int] | None = None,
         sensor_angles=None,
+        distance_edges=None,
+        distance_column: int | None = None,
     ):
         if not isinstance(num_ranges, int) or num_ranges < 1:
             raise ValueError(f"num_ranges must be a positive int, got {num_ranges!r}")
         edges = torch.as_tensor(edges, dtype=torch.float32).reshape(-1)
         if edges.numel() < 1 or not bool(torch.isfinite(edges).all()) or bool((edges.diff() <= 0).any()):
             raise ValueError(f"edges must be a non-empty, finite, strictly increasing sequence, got {edges.tolist()}")
+        if distance_edges is not None:
+            distance_edges = torch.as_tensor(distance_edges, dtype=torch.float32).reshape(-1)
+            if (distance_edges.numel() < 1 or not bool(torch.isfinite(distance_edges).all())
+                    or bool((distance_edges.diff() <= 0).any())):
+                raise ValueError("distance_edges must be None or a non-empty, finite, strictly increasing sequence, "
+                                 f"got {distance_edges.tolist()}")
         if not isinstance(bearing_sectors, int) or bearing_sectors < 0:
             raise ValueError(f"bearing_sectors must be an int >= 0, got {bearing_sectors!r}")
         if sensor_angles is None:
@@ -80,8 +96,15 @@ class RangeDiscretizer:
         self.num_bins = edges.numel() + 1
         self.bearing_sectors = bearing_sectors
         self.bearing_columns = (num_ranges, num_ranges + 1) if bearing_columns is None else tuple(bearing_columns)
+        self.distance_edges = distance_edges
+        self.distance_bins = 1 if distance_edges is None else distance_edges.numel() + 1
+        if distance_column is None:
+            distance_column = self.bearing_columns[1] + 1
+        if isinstance(distance_column, bool) or not isinstance(distance_column, int) or distance_column < 0:
+            raise ValueError(f"distance_column must be an int >= 0, got {distance_column!r}")
+        self.distance_column = distance_column
         self.range_states = self.num_bins**self.num_sectors
-        self.num_states = self.range_states * max(bearing_sectors, 1)
+        self.num_states = self.range_states * max(bearing_sectors, 1) * self.distance_bins
         if self.num_states > 2**62:
             raise ValueError(f"{self.num_states} states do not fit an int64 index; use fewer sectors or bins")
         self._radix = self.num_bins ** torch.arange(self.num_sectors, dtype=torch.int64)
@@ -102,11 +125,18 @@ class RangeDiscretizer:
         b = torch.atan2(sin_b, cos_b).to(torch.float64)
         return torch.floor((b + math.pi / G) / (2 * math.pi / G)).to(torch.int64).remainder(G)
 
-    def encode_bins(self, bins: torch.Tensor, bearing: torch.Tensor | None = None) -> torch.Tensor:
-        """``bins`` int64 ``[B, S]`` (+ bearing bin ``[B]``) -> state index int64 ``[B]``."""
+    def distance_bin(self, distance: torch.Tensor) -> torch.Tensor:
+        """Distance bin, int64 ``[B]``: ``#{distance_edges <= d}`` (NaN: the last bin, as the ranges)."""
+        return torch.bucketize(distance.contiguous(), self.distance_edges.to(distance.device), right=True)
+
+    def encode_bins(self, bins: torch.Tensor, bearing: torch.Tensor | None = None,
+                    distance: torch.Tensor | None = None) -> torch.Tensor:
+        """``bins`` int64 ``[B, S]`` (+ bearing bin ``[B]``, + distance bin ``[B]``) -> state index int64 ``[B]``."""
         s = (bins * self._radix.to(bins.device)).sum(-1)
         if self.bearing_sectors:
             s = s + self.range_states * bearing
+        if self.distance_edges is not None:
+            s = s + self.range_states * max(self.bearing_sectors, 1) * distance
         return s
 
     def decode(self, index: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
@@ -116,8 +146,13 @@ class RangeDiscretizer:
         if index.numel() and (int(index.min()) < 0 or int(index.max()) >= self.num_states):
             raise ValueError(f"index values must lie in [0, {self.num_states}), got min {int(index.min())}, max {int(index.max())}")
         bins = (index[..., None] // self._radix.to(index.device)) % self.num_bins
-        bearing = index // self.range_states if self.bearing_sectors else None
+        bearing = (index // self.range_states) % max(self.bearing_sectors, 1) if self.bearing_sectors else None
         return bins, bearing
+
+    def decode_distance(self, index: torch.Tensor) -> torch.Tensor:
+        """State index int64 ``[B]`` -> distance bin int64 ``[B]`` (0 without distance bins)."""
+        self.decode(index)  # checks
+        return index // (self.range_states * max(self.bearing_sectors, 1))
 
     # ------------------------------------------------------------------ whole observation
     def __call__(self, observation: torch.Tensor) -> torch.Tensor:
@@ -131,7 +166,13 @@ class RangeDiscretizer:
             if observation.shape[-1] <= max(c, s):
                 raise ValueError(f"bearing columns {self.bearing_columns} are outside an observation of shape {tuple(observation.shape)}")
             bearing = self.bearing_bin(observation[..., c], observation[..., s])
-        return self.encode_bins(bins, bearing)
+        distance = None
+        if self.distance_edges is not None:
+            if observation.shape[-1] <= self.distance_column:
+                raise ValueError(f"distance column {self.distance_column} is outside an observation of shape "
+                                 f"{tuple(observation.shape)}")
+            distance = self.distance_bin(observation[..., self.distance_column])
+        return self.encode_bins(bins, bearing, distance)
 
     encode = __call__
 

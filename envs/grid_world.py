@@ -51,8 +51,19 @@ class GridParams:
     goal_reward: float = 100.0
     collision_reward: float = -100.0
     survive_reward: float = 1.0  # wander
+    start: tuple[int, int] | None = None  # a fixed start cell (x, y) of every episode; None: sampled
+    goal: tuple[int, int] | None = None  # a fixed goal cell (x, y), navigation only; None: sampled
 
     def __post_init__(self):
+        for name in ("start", "goal"):
+            v = getattr(self, name)
+            if v is not None and (not isinstance(v, (tuple, list)) or len(v) != 2
+                                  or not all(isinstance(c, int) and not isinstance(c, bool) for c in v)):
+                raise ValueError(f"{name} must be None or a cell (x, y) of two ints, got {v!r}")
+            if v is not None:
+                object.__setattr__(self, name, tuple(v))
+        if self.goal is not None and self.task != "navigation":
+            raise ValueError(f"a fixed goal needs task 'navigation', got task {self.task!r}")
         if self.task not in TASKS:
             raise ValueError(f"task must be one of {TASKS}, got {self.task!r}")
         for name in ("robot_radius",):
@@ -136,6 +147,15 @@ class GridWorld:
         self.free_counts = free_counts  # [M]
         idx = [(~c).flatten().nonzero().squeeze(1) for c in self.cspace]
         self.free_cells = torch.nn.utils.rnn.pad_sequence(idx, batch_first=True)  # [M, F] flat y*W+x
+        # a fixed start / goal (params.start, params.goal): checked on every map once, int64 [2]
+        all_maps = torch.arange(self.num_maps, device=self.device)
+        self.start = self.goal = None
+        for name in ("start", "goal"):
+            cell = getattr(params, name)
+            if cell is not None:
+                xy = torch.tensor([cell] * self.num_maps, dtype=torch.int64, device=self.device)
+                setattr(self, name, self._check_cells(xy, f"params.{name}", self.num_maps, all_maps,
+                                                      free=name == "start")[0])
         self.tables = range_tables(self.grids, params.num_sensors, params.max_range, params.ray_step)
         self.moves = move_offsets(params.step_size).to(self.device)  # [8, 2]
         self.paths = path_offsets(self.moves).to(self.device)  # [8, n, 2]
@@ -189,8 +209,10 @@ class GridWorld:
         """New episodes for the robots in ``mask`` (bool [B]; all when None) -> ``(state, obs)``.
 
         Starts are uniform over free configuration-space cells; goals are the first of 16 uniform
-        free candidates at least ``min_goal_distance`` from the start (else the farthest). ``start``,
-        ``goal`` int64 [B, 2] and ``map_id`` int64 [B] override the sampling (checked).
+        free candidates at least ``min_goal_distance`` from the start (else the farthest).
+        ``params.start`` / ``params.goal`` fix them for every episode (the uniforms are still drawn,
+        so the generator advances as without them); ``start``, ``goal`` int64 [B, 2] and ``map_id``
+        int64 [B] override both (checked).
 
         A partial reset (``state`` and ``mask`` given) samples and writes only the masked robots.
         ``prev_obs`` (float32 ``[B, obs_dim]``, the observation of ``state``) lets it observe only
@@ -208,6 +230,10 @@ class GridWorld:
         rows = mask.reshape(-1).nonzero().squeeze(1) if state is not None and mask is not None else None
         pick_rows = (lambda x: x) if rows is None else (lambda x: x[rows])  # noqa: E731
         m = pick_rows(map_id)
+        if start is None and self.start is not None:
+            start = self.start.expand(B, 2)
+        if goal is None and self.goal is not None:
+            goal = self.goal.expand(B, 2)
         if start is None:
             start = self._sample_free(m, pick_rows(u[:, 0]))
         else:

@@ -72,13 +72,21 @@ def range_tables(
     M, H, W = grids.shape
     p = int(math.ceil(max_range)) + 2
     padded = torch.nn.functional.pad(grids, (p, p, p, p), value=True)
+    Wp = W + 2 * p
+    # 0 on a wall, inf on a free cell, flattened: a cell offset (dx, dy) is the flat offset dy Wp + dx,
+    # so every shifted map is a contiguous slice (the padding keeps the map's cells from wrapping),
+    # and min over the ray's cells of (wall0 + t) is the first hit
+    wall0 = torch.zeros(padded.shape, dtype=torch.float32, device=grids.device).masked_fill_(~padded, math.inf)
+    wall0 = wall0.reshape(M, -1)
+    lo, hi = p * Wp, (p + H) * Wp  # the map's rows, every column of the padded grid
     out = torch.empty(M, num_sensors, H, W, dtype=torch.float32, device=grids.device)
+    dist, buf = (torch.empty(M, hi - lo, dtype=torch.float32, device=grids.device) for _ in range(2))
     for i, a in enumerate(sensor_angles(num_sensors).tolist()):  # table build, not the step
-        dxs, dys, ts = ray_offsets(a, max_range, step)
-        dist = torch.full((M, H, W), float(max_range), dtype=torch.float32, device=grids.device)
-        for dx, dy, t in zip(reversed(dxs), reversed(dys), reversed(ts)):  # nearest hit written last
-            dist.masked_fill_(padded[:, p + dy : p + dy + H, p + dx : p + dx + W], t)
-        out[:, i] = dist
+        dist.fill_(float(max_range))
+        for dx, dy, t in zip(*ray_offsets(a, max_range, step)):
+            off = dy * Wp + dx
+            torch.minimum(dist, torch.add(wall0[:, lo + off : hi + off], t, out=buf), out=dist)
+        out[:, i] = dist.view(M, H, Wp)[:, :, p : p + W]
     return out
 
 

@@ -3,7 +3,8 @@
 Every run uses the fast env-learning path (:class:`qirl_torch.nav_runner.NavRunner`, one C call per
 lockstep step), ``--seeds`` learners per method (seed = learner index), one robot per learner (the
 paper's single robot), all methods at the same frames (env steps per learner). Methods: the
-library's default QiRL ``make_qirl()`` = "judged-action", the paper's rule ``make_qirl("paper")``,
+library's default QiRL ``make_qirl()`` = "judged-action", "judged-boltzmann" (amplitudes matched to
+the Boltzmann probabilities of Q), the paper's rule ``make_qirl("paper")``,
 and the paper's "TD algorithm" as Q-learning with epsilon-greedy and with Boltzmann selection.
 
 Parts (``--parts``):
@@ -52,10 +53,12 @@ from qirl_torch.configs import config_hyperparameters, make_qirl  # noqa: E402
 from qirl_torch.evaluation import mean_ci, proportion_ci  # noqa: E402
 from qirl_torch.nav_runner import NavRunner  # noqa: E402
 
-METHODS = ("judged-action", "paper", "q-epsilon-greedy", "q-boltzmann")
-LABELS = {"judged-action": "QiRL default (judged-action)", "paper": "QiRL paper rule",
-          "q-epsilon-greedy": "Q-learning, epsilon-greedy", "q-boltzmann": "Q-learning, Boltzmann"}
-COLORS = {"judged-action": "tab:blue", "paper": "tab:orange", "q-epsilon-greedy": "tab:green", "q-boltzmann": "tab:red"}
+METHODS = ("judged-action", "judged-boltzmann", "paper", "q-epsilon-greedy", "q-boltzmann")
+LABELS = {"judged-action": "QiRL default (judged-action)", "judged-boltzmann": "QiRL judged-boltzmann",
+          "paper": "QiRL paper rule", "q-epsilon-greedy": "Q-learning, epsilon-greedy",
+          "q-boltzmann": "Q-learning, Boltzmann"}
+COLORS = {"judged-action": "tab:blue", "judged-boltzmann": "tab:purple", "paper": "tab:orange",
+          "q-epsilon-greedy": "tab:green", "q-boltzmann": "tab:red"}
 MAPS = ("sparse", "clustered")
 # Fixed start and goal per map (cells x, y; row 0 at the bottom): 540 and 480 cells apart, the
 # straight line between them crosses obstacles (48 obstacle cells on the sparse map, 198 -- three
@@ -78,63 +81,20 @@ def hyperparameters(name: str, L: int, args) -> Hyperparameters:
                                   seed=list(range(L)), **extra)
 
 
-class _FixedReset:
-    """Wraps a NavRunner's kernel so that every reset puts the robot at one start cell with one
-    goal: it overwrites the reset uniforms (drawn by the runner from the env's generator, which
-    therefore advances as usual) with values that pick those cells from the map's free-cell list."""
-
-    def __init__(self, kernel, reset_u: torch.Tensor, fixed_u: torch.Tensor):
-        self.kernel, self.reset_u, self.fixed_u = kernel, reset_u, fixed_u
-
-    def reset(self):
-        self.reset_u.copy_(self.fixed_u)
-        return self.kernel.reset()
-
-    def __getattr__(self, name):
-        return getattr(self.kernel, name)
-
-
-class FixedPairWorld(GridWorld):
-    """A ``GridWorld`` whose resets default to one start and goal (int64 ``[2]`` cells each)."""
-
-    def __init__(self, maps, params, start, goal):
-        super().__init__(maps, params)
-        self.start, self.goal = torch.tensor(start), torch.tensor(goal)
-        self._check_cells(self.start[None], "start", 1, torch.zeros(1, dtype=torch.int64))
-
-    def reset(self, batch_size, generator=None, state=None, mask=None, start=None, goal=None, map_id=None,
-              prev_obs=None):
-        B = int(batch_size)
-        start = self.start.expand(B, 2).clone() if start is None else start
-        goal = self.goal.expand(B, 2).clone() if goal is None else goal
-        return super().reset(B, generator, state, mask, start, goal, map_id, prev_obs)
-
-    def reset_uniforms(self, B: int) -> torch.Tensor:
-        """float64 ``[B, 17]`` that make the kernel's reset pick ``start`` (u[0]) and ``goal``
-        (u[1:]) from the free-cell list of map 0 (the goal must be a free cell)."""
-        count = int(self.free_counts[0])
-        cells = self.free_cells[0, :count]
-        u = torch.empty(B, 17, dtype=torch.float64)
-        for cols, xy in ((slice(0, 1), self.start), (slice(1, 17), self.goal)):
-            k = (cells == xy[1] * self.width + xy[0]).nonzero()
-            if k.numel() != 1:
-                raise ValueError(f"cell {xy.tolist()} is not a free cell of the map")
-            u[:, cols] = (int(k) + 0.5) / count
-        return u
-
-
-def make_runner(name, map_name, task, L, steps, args, disc, pair=None, env_seed=0, world=None):
+def make_runner(name, map_name, task, L, steps, args, disc, pair=None, env_seed=0):
     """A NavRunner of ``L`` one-robot learners; ``pair`` = (start, goal) fixes every episode's cells
-    (``world``: that pair's :class:`FixedPairWorld`, if already built: its range tables take a while)."""
-    params = GridParams(task=task, max_steps=args.wander_limit if task == "wander" else args.nav_limit)
+    (``GridParams.start``, ``.goal``). ``runner.core`` is the env's ``GridWorld`` (for rollouts)."""
+    start, goal = pair if pair is not None else (None, None)
+    params = GridParams(task=task, max_steps=args.wander_limit if task == "wander" else args.nav_limit,
+                        start=start, goal=goal)
     env = GridNavEnv(L, map_name, params=params, seed=env_seed)
-    if pair is not None:
-        env.core = world if world is not None else FixedPairWorld(map_name, params, *pair)
     episodes = steps // 2 + 100 if task == "wander" else steps // 20 + 100
-    runner = NavRunner(env, algorithm(name, disc.num_states), hyperparameters(name, L, args), episodes, disc)
-    if pair is not None:
-        runner._kernel = _FixedReset(runner._kernel, runner._reset_u, env.core.reset_uniforms(L))
-    return runner
+    return NavRunner(env, algorithm(name, disc.num_states), hyperparameters(name, L, args), episodes, disc)
+
+
+def navigation_discretizer(args) -> RangeDiscretizer:
+    """8 sectors x blocked/free (edge 10 cells) x 8 goal-bearing sectors, x ``--distance-edges`` bins."""
+    return RangeDiscretizer(16, edges=(10.0,), bearing_sectors=8, distance_edges=args.distance_edges or None)
 
 
 # ------------------------------------------------------------------ greedy rollouts (torch env core)
@@ -325,20 +285,20 @@ def draw_paths(ax, world, paths, ends, start, goals, title):
 
 
 def fig7(args, written) -> dict:
-    disc = RangeDiscretizer(16, edges=(10.0,), bearing_sectors=8)
+    disc = navigation_discretizer(args)
     L, T, checks = args.seeds, args.nav_steps, args.checkpoints
     print(f"Fig. 7, navigation with a fixed start and goal: {L} seeds x {T:.0e} steps per method and map, "
           f"{disc.num_states} states, time limit {args.nav_limit}, eta {args.eta}")
     out = {}
     for map_name in MAPS:
         start, goal = PAIRS[map_name]
-        params = GridParams(task="navigation", max_steps=args.nav_limit)
-        world = FixedPairWorld(map_name, params, start, goal)
         fig_c, ax_c = plt.subplots(1, 2, figsize=(11, 3.8))
-        fig_t, ax_t = plt.subplots(2, 2, figsize=(12, 9.2))
+        rows = (len(args.methods) + 1) // 2
+        fig_t, ax_t = plt.subplots(rows, 2, figsize=(12, 4.6 * rows), squeeze=False)
         for mi, name in enumerate(args.methods):
             t0 = time.perf_counter()
-            runner = make_runner(name, map_name, "navigation", L, T, args, disc, pair=(start, goal), world=world)
+            runner = make_runner(name, map_name, "navigation", L, T, args, disc, pair=(start, goal))
+            world = runner.core
             x, greedy_curve = [], []
             for c in range(checks):
                 runner.run(max_steps=T // checks)
@@ -397,6 +357,8 @@ def fig7(args, written) -> dict:
                        "bootstrap bands", fontsize=10)
         fig_c.tight_layout()
         save(fig_c, os.path.join(args.figures, f"gridnav_fig7_{map_name}_curves.png"), written)
+        for ax in ax_t.flat[len(args.methods):]:
+            ax.axis("off")
         handles, labels = ax_t.flat[0].get_legend_handles_labels()
         for ax in ax_t.flat[1:]:
             h, lab = ax.get_legend_handles_labels()
@@ -411,7 +373,7 @@ def fig7(args, written) -> dict:
     return out
 
 
-def jittered_starts(world: FixedPairWorld, n: int, radius: int, gen: torch.Generator) -> torch.Tensor:
+def jittered_starts(world: GridWorld, n: int, radius: int, gen: torch.Generator) -> torch.Tensor:
     """``n`` free cells within ``radius`` cells (square) of the world's start, int64 ``[n, 2]``."""
     out = []
     while len(out) < n:
@@ -441,7 +403,7 @@ def first_success_frames(res) -> list:
 
 # ------------------------------------------------------------------ random starts and goals
 def random_pairs(args, written) -> dict:
-    disc = RangeDiscretizer(16, edges=(10.0,), bearing_sectors=8)
+    disc = navigation_discretizer(args)
     L, T, checks, P = args.seeds, args.random_steps, max(args.checkpoints // 2, 1), 100
     print(f"Random starts and goals: {L} seeds x {T:.0e} steps per method and map, {disc.num_states} states; greedy "
           f"success on {P} held-out start-goal pairs per map")
@@ -501,12 +463,12 @@ def bearing_follower(disc: RangeDiscretizer, order=(0, -1, 1, -2, 2, -3, 3, 4)) 
 
 
 def reference(args, written) -> dict:
-    disc = RangeDiscretizer(16, edges=(10.0,), bearing_sectors=8)
+    disc = navigation_discretizer(args)
     policy, out = bearing_follower(disc), {}
-    print("Reference (not learned): the bearing follower over the same 2048 states")
+    print(f"Reference (not learned): the bearing follower over the same {disc.num_states} states")
     for map_name in MAPS:
         start, goal = PAIRS[map_name]
-        world = FixedPairWorld(map_name, GridParams(task="navigation", max_steps=args.nav_limit), start, goal)
+        world = GridWorld(map_name, GridParams(task="navigation", max_steps=args.nav_limit, start=start, goal=goal))
         g = greedy_rollout(world, policy, disc, torch.zeros(1, dtype=torch.int64), torch.Generator().manual_seed(0),
                            args.nav_limit, keep_paths=True)
         jit = jittered_starts(world, 200, 20, torch.Generator().manual_seed(7))
@@ -558,6 +520,9 @@ def main(argv=None) -> list[str]:
                         help="frames per learner, random pairs (default 2e6; quick 2e5)")
     parser.add_argument("--wander-limit", type=int, default=10_000, help="time limit of a wander episode")
     parser.add_argument("--nav-limit", type=int, default=1000, help="time limit of a navigation episode")
+    parser.add_argument("--distance-edges", type=lambda v: tuple(float(x) for x in v.split(",") if x), default=(),
+                        help="goal-distance bin edges in cells, comma-separated, for fig7/random/reference "
+                             "(default none: 2048 states; e.g. 25,50,100,150,200,300,400: 8 bins, 16384 states)")
     parser.add_argument("--checkpoints", type=int, default=None,
                         help="greedy evaluations along training (default 20; quick 5)")
     args = parser.parse_args(argv)

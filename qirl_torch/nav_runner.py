@@ -170,6 +170,25 @@ class NavRunner:
             if tuple(d.bearing_columns) != cols:
                 raise ValueError(f"the discretizer reads the bearing from columns {tuple(d.bearing_columns)}, the env "
                                  f"writes cos b, sin b to columns {cols}")
+        if d.distance_edges is not None:
+            if self.grid and core.params.task != "navigation":
+                raise ValueError("distance_edges need the goal distance: the grid's 'navigation' task, not "
+                                 f"{core.params.task!r}")
+            col = n + 2 if self.grid else core.obs_dim - 1
+            if d.distance_column != col:
+                raise ValueError(f"the discretizer reads the goal distance from column {d.distance_column}, the env "
+                                 f"writes it to column {col}")
+
+    def _fixed_cell(self, cell, name):
+        """The env's fixed start / goal cell (GridParams.start, .goal), a private int64 [2] copy the
+        kernel reads, checked inside the map once more; None where it is sampled."""
+        if cell is None:
+            return None
+        cell = cell.detach().cpu().to(torch.int64).clone()
+        W, H = self.core.width, self.core.height
+        if tuple(cell.shape) != (2,) or not (0 <= int(cell[0]) < W and 0 <= int(cell[1]) < H):
+            raise ValueError(f"the env's fixed {name} {cell.tolist()} is not a cell of the {W} x {H} map")
+        return cell
 
     def _build_kernel(self) -> None:
         core, d, hp, B, R = self.core, self.discretizer, self.hp, self.batch_size, self.robots_per_learner
@@ -180,9 +199,11 @@ class NavRunner:
         scalars = dict(B=B, R=R, E=self.num_episodes, env=_nav.GRID if self.grid else _nav.CORRIDOR,
                        n_ranges=d.num_ranges, n_sectors=d.num_sectors, n_edges=d.edges.numel(),
                        bearing_sectors=d.bearing_sectors, range_states=d.range_states, max_steps=p.max_steps,
+                       n_dist_edges=0 if d.distance_edges is None else d.distance_edges.numel(),
                        step_reward=float(p.step_reward), goal_reward=float(p.goal_reward),
                        collision_reward=float(p.collision_reward))
-        tensors = dict(members=c(d.members, u8), edges=c(d.edges, f32), radix=c(d._radix, i64))
+        tensors = dict(members=c(d.members, u8), edges=c(d.edges, f32), radix=c(d._radix, i64),
+                       dist_edges=None if d.distance_edges is None else c(d.distance_edges, f32))
         if self.grid:
             scalars.update(task=0 if p.task == "navigation" else 1, M=core.num_maps, H=core.height, W=core.width,
                            n_path=core.paths.shape[1], n_free=core.free_cells.shape[1],
@@ -192,7 +213,8 @@ class NavRunner:
                 raise ValueError(f"the fast path sweeps at most {_nav.MAX_PATH} cells per move, step_size gives "
                                  f"{core.paths.shape[1]}")
             tensors.update(cspace=c(core.cspace, u8), range_table=c(core.tables.permute(0, 2, 3, 1), f32), paths=c(core.paths, i64),
-                           free_cells=c(core.free_cells, i64), free_counts=c(core.free_counts, i64))
+                           free_cells=c(core.free_cells, i64), free_counts=c(core.free_counts, i64),
+                           fixed_start=self._fixed_cell(core.start, "start"), fixed_goal=self._fixed_cell(core.goal, "goal"))
             self.env_state = {"xy": torch.zeros(B, 2, dtype=i64), "goal": torch.zeros(B, 2, dtype=i64),
                               "map_id": torch.zeros(B, dtype=i64), "t": torch.zeros(B, dtype=i64)}
             self._reset_u = torch.zeros(B, 17, dtype=f64)

@@ -25,6 +25,10 @@ ANGLES = [math.radians(a) for a in (0.0, 45.0, 90.0, 180.0, -90.0, -45.0)]
 WANDER = RangeDiscretizer(16, edges=(10.0,))
 NAV = RangeDiscretizer(16, edges=(10.0,), bearing_sectors=8)
 CORRIDOR = RangeDiscretizer(6, sectors=None, edges=(0.5, 1.5), bearing_sectors=8, sensor_angles=ANGLES)
+# goal-distance bins too (edges chosen so that the short test's robots cross them)
+NAV_DIST = RangeDiscretizer(16, edges=(10.0,), bearing_sectors=8, distance_edges=(100.0, 200.0, 300.0))
+CORRIDOR_DIST = RangeDiscretizer(6, sectors=None, edges=(0.5, 1.5), bearing_sectors=8, sensor_angles=ANGLES,
+                                 distance_edges=(12.0, 13.0, 13.4))
 
 ENVS = {
     "wander": (lambda B, seed: GridNavEnv(B, maps="clustered", task="wander", max_steps=40, seed=seed), WANDER),
@@ -33,6 +37,13 @@ ENVS = {
                                               goal_radius=60.0, seed=seed), NAV),
     "corridor": (lambda B, seed: CorridorEnv(B, max_steps=60, seed=seed), CORRIDOR),
     "corridor-odometry": (lambda B, seed: CorridorEnv(B, max_steps=60, odometry_noise=0.05, seed=seed), CORRIDOR),
+    "navigation-distance": (lambda B, seed: GridNavEnv(B, task="navigation", max_steps=30, min_goal_distance=0.0,
+                                                       goal_radius=60.0, seed=seed), NAV_DIST),
+    "corridor-distance": (lambda B, seed: CorridorEnv(B, max_steps=60, seed=seed), CORRIDOR_DIST),
+    # a fixed start and goal (GridParams.start, .goal), 40 cells apart
+    "navigation-fixed": (lambda B, seed: GridNavEnv(B, task="navigation", max_steps=30, goal_radius=12.0,
+                                                    start=(300, 120), goal=(300, 160), seed=seed),
+                         RangeDiscretizer(16, edges=(10.0,), bearing_sectors=8, distance_edges=(20.0, 36.0))),
 }
 ALGORITHMS = ("matched+shrink", "judged-action", "q")
 
@@ -54,14 +65,21 @@ def test_matches_env_runner_step_by_step(env_name, alg):
     A = env_a.core.num_actions
     oracle = EnvRunner(env_a, algorithm(alg, disc.num_states, A), hparams(B), E, discretizer=disc)
     fast = NavRunner(env_b, algorithm(alg, disc.num_states, A), hparams(B), E, disc)
+    seen = []
     for t in range(T):
         a, b = oracle.step(), fast.step()
+        seen.append(a["state"])
         for key in ("state", "action", "reward", "terminated", "truncated", "next_state"):
             assert torch.equal(a[key], b[key]), f"{key} differs at step {t}: {a[key].tolist()} vs {b[key].tolist()}"
     ra, rb = oracle.result(), fast.result()
     assert int(ra.episodes_done.sum()) > 2 * B  # episodes ended, robots were reset
-    if env_name == "navigation":
+    if env_name.startswith("navigation"):
         assert bool(ra.success.any())  # the goal branch ran
+    if env_name == "navigation-fixed":  # every episode starts at the start, with the goal
+        assert torch.equal(fast.env_state["goal"], torch.tensor([[300, 160]] * B))
+        assert bool((oracle.env.state.goal == torch.tensor([300, 160])).all())
+    if disc.distance_edges is not None:  # the robots crossed distance edges
+        assert disc.decode_distance(torch.cat(seen)).unique().numel() > 1
     for key in ("steps", "returns", "success", "terminated", "episodes_done"):
         assert torch.equal(getattr(ra, key), getattr(rb, key)), key
     assert ra.total_steps == rb.total_steps == T

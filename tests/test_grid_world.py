@@ -247,3 +247,70 @@ def test_render_and_trajectory_png(world, tmp_path):
     assert path.stat().st_size > 1000
     with pytest.raises(ValueError, match="shape"):
         save_trajectories_png(path, world, [np.zeros((3, 3))])
+
+
+@pytest.mark.parametrize("bearing_sectors", [0, 8])
+def test_discretizer_distance_bins_against_a_loop(bearing_sectors):
+    """Goal-distance bins: the index against a plain loop over the mixed radix, and the round trip."""
+    edges = (25.0, 50.0, 100.0)
+    d = RangeDiscretizer(16, sectors=4, edges=(5.0, 15.0), bearing_sectors=bearing_sectors, distance_edges=edges)
+    G = max(bearing_sectors, 1)
+    assert d.num_states == 3**4 * G * 4 and d.distance_bins == 4 and d.distance_column == 18
+    g = torch.Generator().manual_seed(1)
+    ranges = torch.rand(300, 16, generator=g) * 20
+    b = torch.rand(300, generator=g) * 2 * math.pi - math.pi
+    dist = torch.rand(300, generator=g) * 130
+    dist[:4] = torch.tensor(edges + (float("nan"),))  # on an edge: the upper bin; NaN: the last
+    obs = torch.cat([ranges, torch.cos(b)[:, None], torch.sin(b)[:, None], dist[:, None]], -1)
+    s = d(obs)
+    bins, bearing = d.range_bins(ranges), (d.bearing_bin(obs[:, 16], obs[:, 17]) if bearing_sectors else None)
+    for n in range(300):
+        v = dist[n].item()
+        k = 3 if math.isnan(v) else sum(e <= v for e in edges)
+        ref = sum(int(bins[n, j]) * 3**j for j in range(4)) + 81 * ((int(bearing[n]) if bearing_sectors else 0) + G * k)
+        assert int(s[n]) == ref, n
+    assert d.decode_distance(s)[:4].tolist() == [1, 2, 3, 3]
+    assert torch.equal(d.decode(s)[0], bins)
+    idx = torch.arange(d.num_states)
+    b2, g2 = d.decode(idx)
+    assert torch.equal(d.encode_bins(b2, g2, d.decode_distance(idx)), idx)
+
+
+def test_discretizer_distance_errors():
+    with pytest.raises(ValueError, match=r"distance_edges .*\[5.0, 1.0\]"):
+        RangeDiscretizer(distance_edges=(5.0, 1.0))
+    with pytest.raises(ValueError, match="distance_column must be an int >= 0, got -1"):
+        RangeDiscretizer(distance_edges=(5.0,), distance_column=-1)
+    d = RangeDiscretizer(16, distance_edges=(5.0,), distance_column=20)
+    with pytest.raises(ValueError, match="distance column 20"):
+        d(torch.zeros(2, 19))
+
+
+def test_fixed_start_and_goal():
+    """GridParams.start / .goal fix every episode's cells; the generator advances as without them."""
+    fixed = GridWorld("sparse", GridParams(start=(30, 200), goal=(570, 200), min_goal_distance=0.0))
+    free = GridWorld("sparse", GridParams(min_goal_distance=0.0))
+    ga, gb = torch.Generator().manual_seed(3), torch.Generator().manual_seed(3)
+    state, obs = fixed.reset(5, ga)
+    free.reset(5, gb)
+    assert state.xy.tolist() == [[30, 200]] * 5 and state.goal.tolist() == [[570, 200]] * 5
+    assert torch.allclose(obs[:, -1], torch.full((5,), 540.0))
+    assert torch.equal(torch.rand(3, generator=ga), torch.rand(3, generator=gb))
+    # a partial reset keeps the others and puts the masked robots at the start
+    moved = GridState(state.xy + 4, state.goal, state.map_id, state.t + 1)
+    mask = torch.tensor([True, False, False, True, False])
+    again, _ = fixed.reset(5, ga, state=moved, mask=mask)
+    assert again.xy[mask].tolist() == [[30, 200]] * 2 and again.xy[~mask].tolist() == [[34, 204]] * 3
+
+
+def test_fixed_start_and_goal_errors():
+    with pytest.raises(ValueError, match=r"start must be None or a cell \(x, y\) of two ints, got \(1, 2, 3\)"):
+        GridParams(start=(1, 2, 3))
+    with pytest.raises(ValueError, match="got \\(1.5, 2\\)"):
+        GridParams(goal=(1.5, 2))
+    with pytest.raises(ValueError, match="fixed goal needs task 'navigation', got task 'wander'"):
+        GridParams(task="wander", goal=(10, 10))
+    with pytest.raises(ValueError, match=r"params.start \[700, 10\] is outside the 600 x 400 map"):
+        GridWorld("sparse", GridParams(start=(700, 10)))
+    with pytest.raises(ValueError, match=r"params.start \[0, 0\] is in collision"):
+        GridWorld("sparse", GridParams(start=(0, 0)))

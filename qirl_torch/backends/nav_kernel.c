@@ -11,7 +11,7 @@
  *   - the office corridor of envs/corridor.py (Corridor.step: differential drive, collision
  *     substeps, rays against wall segments, the ultrasonic/infrared models and their fusion);
  *   - the discretiser of envs/discretize.py (RangeDiscretizer: sector minima, range bins, goal
- *     bearing bin, mixed-radix index).
+ *     bearing bin, goal-distance bin, mixed-radix index).
  * Learner l owns robots l R .. l R + R - 1 (R robots per learner, one table). Within a step all R
  * robots first choose their actions from the table as it is at the start of the step; then robot 0,
  * 1, ..., R - 1 in that order moves and updates the table, each update reading the table as the
@@ -43,9 +43,11 @@ enum { TASK_NAVIGATION = 0, TASK_WANDER = 1 };
     /* robots B = L R, robots per learner R, records per learner E, env kind (NAV_GRID, NAV_CORRIDOR) */     \
     F(int64_t, B) F(int64_t, R) F(int64_t, E) F(int64_t, env)                                                \
     /* discretiser: N ranges; members [n_sectors, N]; edges [n_edges] float32; radix [n_sectors];            \
-       G bearing sectors (0: none); range_states = K^n_sectors */                                           \
+       G bearing sectors (0: none); range_states = K^n_sectors; goal-distance edges [n_dist_edges] float32  \
+       (0: no distance bins) */                                                                             \
     F(int64_t, n_ranges) F(int64_t, n_sectors) F(const uint8_t *, members) F(int64_t, n_edges)               \
     F(const float *, edges) F(const int64_t *, radix) F(int64_t, bearing_sectors) F(int64_t, range_states)   \
+    F(int64_t, n_dist_edges) F(const float *, dist_edges)                                                    \
     /* rewards, time limit */                                                                                \
     F(int64_t, max_steps) F(double, step_reward) F(double, goal_reward) F(double, collision_reward)           \
     F(double, survive_reward)                                                                                \
@@ -55,6 +57,8 @@ enum { TASK_NAVIGATION = 0, TASK_WANDER = 1 };
     F(const uint8_t *, cspace) F(const float *, range_table) F(const int64_t *, paths)                       \
     F(const int64_t *, free_cells) F(const int64_t *, free_counts) F(double, goal_radius_sq)                 \
     F(double, min_goal_distance)                                                                             \
+    /* a fixed start / goal cell [2] of every episode (GridParams.start, .goal), or none */                 \
+    F(const int64_t *, fixed_start) F(const int64_t *, fixed_goal)                                           \
     /* grid state: xy [B, 2], goal [B, 2], map_id [B] */                                                     \
     F(int64_t *, xy) F(int64_t *, goal) F(const int64_t *, map_id)                                           \
     /* corridor: segments [n_seg, 5] float32 (ax, ay, ex, ey, 1 / |e|^2), commands [A, 2], P sensor angles,  \
@@ -90,39 +94,48 @@ typedef struct {
 } NavJob;
 
 /* ------------------------------------------------------------------ discretiser (envs/discretize.py) */
-/* RangeDiscretizer.__call__ on one observation: ranges [n_ranges], the goal bearing's (cos b, sin b) */
-static int64_t nav_discretise(const NavJob *nv, const float *ranges, float cos_b, float sin_b) {
+/* torch.bucketize(x, edges, right=True) for one value: #{edges <= x}, NaN in the last bin */
+static inline int64_t nav_bucket(const float *edges, int64_t n, float x) {
+    int64_t bin = 0;
+    for (int64_t e = 0; e < n; e++) bin += !(x < edges[e]);
+    return bin;
+}
+
+/* RangeDiscretizer.__call__ on one observation: ranges [n_ranges], the goal bearing's (cos b, sin b)
+   and the goal distance */
+static int64_t nav_discretise(const NavJob *nv, const float *ranges, float cos_b, float sin_b, float dist) {
     int64_t index = 0, N = nv->n_ranges;
     for (int64_t j = 0; j < nv->n_sectors; j++) {
         float mn = INFINITY; /* masked_fill(inf).amin: NaN propagates */
         for (int64_t i = 0; i < N; i++)
             if (nv->members[j * N + i] && (ranges[i] < mn || ranges[i] != ranges[i])) mn = ranges[i];
-        int64_t bin = 0; /* torch.bucketize(right=True): #{edges <= r} */
-        for (int64_t e = 0; e < nv->n_edges; e++) bin += nv->edges[e] <= mn;
-        index += bin * nv->radix[j];
+        index += nav_bucket(nv->edges, nv->n_edges, mn) * nv->radix[j];
     }
-    if (nv->bearing_sectors) {
-        const int64_t G = nv->bearing_sectors;
+    const int64_t G = nv->bearing_sectors;
+    if (G) {
         double b = (double)atan2f(sin_b, cos_b);
         int64_t g = (int64_t)floor((b + M_PI / (double)G) / (2 * M_PI / (double)G));
         g %= G;
         index += nv->range_states * (g < 0 ? g + G : g);
     }
+    if (nv->n_dist_edges)
+        index += nv->range_states * (G ? G : 1) * nav_bucket(nv->dist_edges, nv->n_dist_edges, dist);
     return index;
 }
 
 /* ------------------------------------------------------------------ grid world (envs/grid_world.py) */
 static int64_t grid_observe(const NavJob *nv, int64_t b) {
     const int64_t m = nv->map_id[b], x = nv->xy[2 * b], y = nv->xy[2 * b + 1], H = nv->H, W = nv->W;
-    float ranges[NAV_MAX_SENSORS], cos_b = 1.0f, sin_b = 0.0f;
+    float ranges[NAV_MAX_SENSORS], cos_b = 1.0f, sin_b = 0.0f, dist = 0.0f;
     const float *cell = nv->range_table + ((m * H + y) * W + x) * nv->n_ranges; /* one cache line per cell */
     for (int64_t i = 0; i < nv->n_ranges; i++) ranges[i] = cell[i];
     if (nv->bearing_sectors) { /* GridWorld.observe: bearing = atan2 of (goal - xy) in float32 */
         float dx = (float)(nv->goal[2 * b] - x), dy = (float)(nv->goal[2 * b + 1] - y);
         float bearing = atan2f(dy, dx);
         cos_b = cosf(bearing), sin_b = sinf(bearing);
+        dist = sqrtf(dx * dx + dy * dy); /* exact: integer squares below 2^24 */
     }
-    return nav_discretise(nv, ranges, cos_b, sin_b);
+    return nav_discretise(nv, ranges, cos_b, sin_b, dist);
 }
 
 /* GridWorld.step for robot b without the observation (grid_observe) */
@@ -169,10 +182,17 @@ static int64_t grid_reset(const NavJob *nv, int64_t b) {
     const int64_t m = nv->map_id[b];
     int64_t sx, sy, pick = -1, far = 0, cx[16], cy[16];
     double far_d = -INFINITY;
-    grid_sample_free(nv, m, u[0], &sx, &sy);
+    if (nv->fixed_start)
+        sx = nv->fixed_start[0], sy = nv->fixed_start[1];
+    else
+        grid_sample_free(nv, m, u[0], &sx, &sy);
     nv->xy[2 * b] = sx, nv->xy[2 * b + 1] = sy;
     nv->t[b] = 0;
     if (nv->task == TASK_WANDER) return grid_observe(nv, b);
+    if (nv->fixed_goal) {
+        nv->goal[2 * b] = nv->fixed_goal[0], nv->goal[2 * b + 1] = nv->fixed_goal[1];
+        return grid_observe(nv, b);
+    }
     for (int64_t c = 0; c < 16; c++) {
         grid_sample_free(nv, m, u[1 + c], &cx[c], &cy[c]);
         double dx = (double)(cx[c] - sx), dy = (double)(cy[c] - sy), d = sqrt(dx * dx + dy * dy);
@@ -251,7 +271,7 @@ static int64_t corridor_observe(const NavJob *nv, int64_t b) {
     }
     float gx = nv->goal_xy[0] - odom[0], gy = nv->goal_xy[1] - odom[1];
     float bearing = atan2f(gy, gx) - odom[2];
-    return nav_discretise(nv, fused, cosf(bearing), sinf(bearing));
+    return nav_discretise(nv, fused, cosf(bearing), sinf(bearing), sqrtf(gx * gx + gy * gy));
 }
 
 /* Corridor.step for robot b; returns the next state index */
