@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import warnings
 
+import re
+
 import pytest
 import torch
 from tensordict import TensorDict
@@ -153,6 +155,27 @@ def test_bad_inputs_raise_clear_errors():
     bad["action"] = bad["action"].float()
     with pytest.raises(TypeError, match="integer"):
         loss(bad)
+    bad = td.clone()
+    bad["action"][3] = 4
+    with pytest.raises(ValueError, match=r"action 4 lies outside \[0, 4\)"):
+        loss(bad)
+    bad = td.clone()
+    bad["amplitudes"][5] = bad["amplitudes"][5] * 2
+    with pytest.raises(ValueError, match=re.escape("not normalised: sum |alpha|^2 = 4 in row 5")):
+        loss(bad)
+    bad = td.clone()
+    bad["amplitudes"][2, 0] = float("nan")
+    with pytest.raises(ValueError, match="NaN or inf"):
+        loss(bad)
+    bad = td.clone()
+    bad["advantage"][1] = float("inf")
+    with pytest.raises(ValueError, match="'advantage' holds NaN or inf, e.g. inf"):
+        loss(bad)
+    bad = td.clone()
+    bad["amplitudes"] = bad["amplitudes"][:, :3]
+    with pytest.raises(ValueError, match=r"must have shape \(12, 4\), got \(12, 3\)"):
+        loss(bad)
+    assert torch.isfinite(AmplificationLoss(actor, critic, check_inputs=False)(td)["loss_amplitude"])
 
 
 def _corridor(seed, loss_kind):

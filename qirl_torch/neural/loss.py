@@ -324,6 +324,9 @@ class AmplificationLoss(LossModule):
         normalize_advantage: standardise the advantages of each batch passed to ``forward``.
         critic_coef: weight of ``loss_critic``. entropy_coef: weight of ``loss_entropy`` =
             -entropy_coef * mean entropy of |alpha_theta|^2 (0: no such entry).
+        check_inputs: validate every batch (a host sync): actions in ``[0, A)``, the collected
+            rows ``[*B, A]``, finite and normalised (``|sum |alpha|^2 - 1| <= 1e-3``), advantages and
+            value targets finite; a ``ValueError`` names the first bad value.
 
     Keys (``set_keys``): ``observation``, ``action``, ``amplitudes`` (the collected rows, complex
     ``[*B, A]`` or their real view ``[*B, A, 2]``), ``advantage``, ``value_target``, ``value``,
@@ -353,7 +356,7 @@ class AmplificationLoss(LossModule):
 
     def __init__(self, actor_network: AmplitudeActor, critic_network, *, k: float = 0.5, kappa_max: float = 0.9,
                  shrink: bool = True, normalize_advantage: bool = True, critic_coef: float = 0.5,
-                 entropy_coef: float = 0.0, max_iterations: int | None = None):
+                 entropy_coef: float = 0.0, max_iterations: int | None = None, check_inputs: bool = True):
         super().__init__()
         if not isinstance(actor_network, AmplitudeActor):
             raise TypeError(f"actor_network must be an AmplitudeActor, got {type(actor_network).__name__}")
@@ -368,6 +371,7 @@ class AmplificationLoss(LossModule):
         self.normalize_advantage = bool(normalize_advantage)
         self.critic_coef, self.entropy_coef = float(critic_coef), float(entropy_coef)
         self.max_iterations = max_iterations
+        self.check_inputs = bool(check_inputs)
         self.set_keys(observation=actor_network.in_keys[0], action=actor_network._out[0],
                       amplitudes=actor_network._out[2], action_mask=actor_network.mask_key,
                       value=critic_network.out_keys[0])
@@ -397,6 +401,26 @@ class AmplificationLoss(LossModule):
         keys = [k.observation, k.action, k.amplitudes, k.advantage, k.value_target]
         return keys + ([k.action_mask] if k.action_mask is not None else [])
 
+    def _check(self, td: TensorDictBase, action: torch.Tensor, old: torch.Tensor) -> None:
+        k, A = self.tensor_keys, self.amplitude_network.num_actions
+        if tuple(old.shape) != (*td.batch_size, A):
+            raise ValueError(f"the collected amplitudes {k.amplitudes!r} must have shape {(*td.batch_size, A)}, "
+                             f"got {tuple(old.shape)}")
+        if action.numel() and (int(action.min()) < 0 or int(action.max()) >= A):
+            bad = int(action.min()) if int(action.min()) < 0 else int(action.max())
+            raise ValueError(f"action {bad} lies outside [0, {A})")
+        if not bool(torch.isfinite(torch.view_as_real(old)).all()):
+            raise ValueError(f"the collected amplitudes {k.amplitudes!r} hold NaN or inf")
+        norm = old.abs().square().sum(-1)
+        if norm.numel() and float((norm - 1).abs().max()) > 1e-3:
+            i = int((norm - 1).abs().argmax())
+            raise ValueError(f"the collected amplitudes {k.amplitudes!r} are not normalised: sum |alpha|^2 = "
+                             f"{float(norm.reshape(-1)[i]):.6g} in row {i}")
+        for key in (k.advantage, k.value_target):
+            v = td.get(key)
+            if not bool(torch.isfinite(v).all()):
+                raise ValueError(f"{key!r} holds NaN or inf, e.g. {float(v[~torch.isfinite(v)][0])}")
+
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
         k = self.tensor_keys
         for key in (k.observation, k.action, k.amplitudes, k.advantage, k.value_target):
@@ -409,6 +433,8 @@ class AmplificationLoss(LossModule):
         if not old.is_complex():
             old = torch.view_as_complex(old.contiguous())
         old = old.detach().to(torch.complex128)
+        if self.check_inputs:
+            self._check(tensordict, action, old)
         old = old / old.abs().square().sum(-1, keepdim=True).sqrt()  # float32 rounding of the stored row
         adv = tensordict.get(k.advantage).detach().reshape(tensordict.batch_size).to(torch.float64)
         if self.normalize_advantage and adv.numel() > 1:
