@@ -4,8 +4,9 @@ The MT-R-like robot starts at the west end of the corridor and must enter the po
 the 4th on the north side, ``--room 3``; reward -1 per step, +100 in the room, -100 on collision,
 time limit 400 steps). State: the six fused sensor readings in three bins (< 0.5 m, 0.5-1.5 m,
 >= 1.5 m) and eight odometry goal-bearing sectors, 3^6 x 8 = 5832 states (``--bearings`` changes
-the number of sectors). Methods, all at the same frames: the library's default QiRL
-("judged-action"), the paper's rule ("paper"), Q-learning epsilon-greedy and Boltzmann.
+the number of sectors; ``--distance-edges`` adds goal-distance bins). Methods, all at the same
+frames: the library's default QiRL ("judged-action"), "judged-boltzmann" (amplitudes matched to the
+Boltzmann probabilities of Q), the paper's rule ("paper"), Q-learning epsilon-greedy and Boltzmann.
 
 Each method trains ``--learners`` independent learners (seeds 0..L-1), each fed by ``--robots``
 robots (``NavRunner(robots_per_learner=R)``, one C kernel call per lockstep step), for ``--steps``
@@ -52,7 +53,7 @@ from qirl_torch.configs import config_hyperparameters, make_qirl  # noqa: E402
 from qirl_torch.evaluation import mean_ci, proportion_ci  # noqa: E402
 from qirl_torch.nav_runner import NavRunner  # noqa: E402
 
-METHODS = ("judged-action", "paper", "q-epsilon-greedy", "q-boltzmann")
+METHODS = ("judged-action", "judged-boltzmann", "paper", "q-epsilon-greedy", "q-boltzmann")
 SENSOR_ANGLES = [math.radians(a) for a in (0.0, 45.0, 90.0, 180.0, -90.0, -45.0)]  # corridor.SENSOR_ANGLES_DEG
 
 
@@ -176,6 +177,8 @@ def main(argv=None) -> list[str]:
     parser.add_argument("--eval-episodes", type=int, default=20, help="greedy episodes per learner at a checkpoint")
     parser.add_argument("--final-episodes", type=int, default=100, help="greedy episodes per learner at the end")
     parser.add_argument("--bearings", type=int, default=8, help="goal-bearing sectors of the discretiser")
+    parser.add_argument("--distance-edges", type=lambda v: tuple(float(x) for x in v.split(",") if x), default=(),
+                        help="goal-distance bin edges in metres, comma-separated (default none)")
     parser.add_argument("--eta", type=float, default=0.1, help="learning rate (default 0.1)")
     parser.add_argument("--epsilon", type=float, default=0.1,
                         help="epsilon-greedy rate and judged-action's floor (default 0.1)")
@@ -205,7 +208,8 @@ def main(argv=None) -> list[str]:
         draw_curves(path, merged, f"Office corridor, room north {runs[0]['room']}, sensor noise x{runs[0]['noise']:g}")
         return [path]
     plan = office_floor_plan(target_room=("north", args.room))
-    disc = RangeDiscretizer(6, sectors=None, edges=(0.5, 1.5), bearing_sectors=args.bearings, sensor_angles=SENSOR_ANGLES)
+    disc = RangeDiscretizer(6, sectors=None, edges=(0.5, 1.5), bearing_sectors=args.bearings, sensor_angles=SENSOR_ANGLES,
+                            distance_edges=args.distance_edges or None)
     S, A, L, R = disc.num_states, 5, args.learners, args.robots
     lock_steps = math.ceil(args.steps / R / args.checkpoints)  # lockstep steps per checkpoint
     frames = [lock_steps * R * (c + 1) for c in range(args.checkpoints)]

@@ -21,6 +21,10 @@ Parts (``--parts``):
 * ``reference``: a hand-written memoryless policy over the same 2048 states (:func:`bearing_follower`)
   on the fixed pairs and the held-out pairs: what this discretisation allows, without learning.
 
+``--distance-edges 25,50,...`` adds goal-distance bins to the navigation parts' states (without
+them, progress towards the goal through the open field changes no state); their files get the
+suffix ``_distN`` (N bins).
+
 ``grid_navigation_<parts>.json`` goes to ``--out`` (default ``outputs/grid_navigation``), the
 pictures to ``--figures`` (default ``--out``); ``--figures docs/img`` regenerates the
 documentation's figures. Results: docs/results-navigation.md. ``qirl reproduce fig6`` / ``fig7``
@@ -48,7 +52,7 @@ import torch  # noqa: E402
 
 from qirl_envs import GridNavEnv, GridParams, GridWorld, RangeDiscretizer  # noqa: E402
 from qirl_envs.render import render_grid  # noqa: E402
-from qirl_torch import Hyperparameters, QLearning  # noqa: E402
+from qirl_torch import Hyperparameters, QLearning, probabilities  # noqa: E402
 from qirl_torch.configs import config_hyperparameters, make_qirl  # noqa: E402
 from qirl_torch.evaluation import mean_ci, proportion_ci  # noqa: E402
 from qirl_torch.nav_runner import NavRunner  # noqa: E402
@@ -92,6 +96,11 @@ def make_runner(name, map_name, task, L, steps, args, disc, pair=None, env_seed=
     return NavRunner(env, algorithm(name, disc.num_states), hyperparameters(name, L, args), episodes, disc)
 
 
+def state_tag(args) -> str:
+    """Suffix of the navigation parts' file names: "" for 2048 states, "_distN" with N distance bins."""
+    return f"_dist{len(args.distance_edges) + 1}" if args.distance_edges else ""
+
+
 def navigation_discretizer(args) -> RangeDiscretizer:
     """8 sectors x blocked/free (edge 10 cells) x 8 goal-bearing sectors, x ``--distance-edges`` bins."""
     return RangeDiscretizer(16, edges=(10.0,), bearing_sectors=8, distance_edges=args.distance_edges or None)
@@ -119,7 +128,11 @@ def greedy_rollout(world: GridWorld, greedy: torch.Tensor, disc: RangeDiscretize
         s = disc(obs)
         open_steps += int((alive & (s % disc.range_states == disc.range_states - 1)).sum())
         all_steps += int(alive.sum())
-        state2, obs2, reward, term, _ = world.step(state, greedy[learner, s])
+        if greedy.is_floating_point():  # a stochastic policy [L, S, A]: sample
+            action = torch.multinomial(greedy[learner, s], 1, generator=gen).squeeze(1)
+        else:
+            action = greedy[learner, s]
+        state2, obs2, reward, term, _ = world.step(state, action)
         state.xy = torch.where(alive[:, None], state2.xy, state.xy)  # robots that are done stay put
         obs = torch.where(alive[:, None], obs2, obs)
         success |= alive & term & (reward > 0)
@@ -134,7 +147,26 @@ def greedy_rollout(world: GridWorld, greedy: torch.Tensor, disc: RangeDiscretize
     if keep_paths:
         p = torch.stack(paths, 1)  # [N, T, 2]
         out["paths"] = [p[n, : min(int(steps[n]), p.shape[1] - 1) + 1] for n in range(N)]
+        # robots still driving at the end: distinct cells of their last 40 positions (2: a 2-cycle)
+        out["loop_cells"] = [len({tuple(c) for c in q[-40:].tolist()}) if not (success[n] or collided[n]) else None
+                             for n, q in enumerate(out["paths"])]
     return out
+
+
+def own_policy(runner) -> torch.Tensor:
+    """Each learner's own acting policy after training, float64 ``[L, S, A]``: QiRL's measurement
+    probabilities |alpha|^2 (eq. 7: the paper's robot acts by measurement), Q-learning's
+    epsilon-greedy or Boltzmann probabilities of its Q table."""
+    tables, hp = runner.tables, runner.hp
+    if "amplitudes" in tables:
+        p = probabilities(tables["amplitudes"]).to(torch.float64)
+        return p / p.sum(-1, keepdim=True)
+    q = tables["q"].to(torch.float64)
+    if runner.algorithm.selection == "boltzmann":
+        return torch.softmax(q / hp.temperature.to(torch.float64)[:, None, None], -1)
+    eps = hp.epsilon.to(torch.float64)[:, None, None]
+    best = q == q.amax(-1, keepdim=True)
+    return (1 - eps) * best / best.sum(-1, keepdim=True) + eps / q.shape[-1]
 
 
 # ------------------------------------------------------------------ curves
@@ -318,23 +350,30 @@ def fig7(args, written) -> dict:
             jit = jittered_starts(world, L * 20, 20, torch.Generator().manual_seed(7))
             gj = greedy_rollout(world, runner.greedy_actions(), disc, learner.repeat_interleave(20),
                                 torch.Generator().manual_seed(0), args.nav_limit, start=jit)
+            go = greedy_rollout(world, own_policy(runner), disc, learner.repeat_interleave(20),
+                                torch.Generator().manual_seed(1), args.nav_limit)
             n_ok = int(g["success"].sum())
             ok_steps = g["steps"][g["success"]].double().numpy()
             train_success = np.stack([binned(res, l, T, 20, "success") for l in range(L)])  # [L, 20]
             r = {"wall_s": wall, "episodes": res.episodes_done.tolist(), "frames": x, "greedy_curve": greedy_curve.tolist(),
                  "greedy_success": proportion_ci(n_ok, L), "greedy_collisions": int(g["collided"].sum()),
                  "greedy_time_limit": int((~g["success"] & ~g["collided"]).sum()), "open_fraction": g["open_fraction"],
+                 "greedy_time_limit_loop_cells": g["loop_cells"],
                  "greedy_steps_when_reached": mean_ci(ok_steps) if ok_steps.size else None,
                  "jittered_success": proportion_ci(int(gj["success"].sum()), L * 20),
                  "jittered_per_seed": mean_ci(gj["success"].reshape(L, 20).double().mean(1).numpy()),
+                 "own_policy_success": mean_ci(go["success"].reshape(L, 20).double().mean(1).numpy()),
+                 "own_policy_collided": float(go["collided"].double().mean()),
                  "train_success_last": mean_ci(train_success[:, -1]), "train_success": train_success.tolist(),
                  "first_success_frame": first_success_frames(res),
                  "train_ends": {k: int(v) for k, v in episode_ends(res).items()}}
             out.setdefault(map_name, {})[name] = r
             print(f"  {map_name:9s} {name:17s} greedy success from the start {n_ok}/{L} {fmt_ci(r['greedy_success'], 2)}"
-                  f" (collisions {r['greedy_collisions']}, time limit {r['greedy_time_limit']}); first success in training: "
+                  f" (collisions {r['greedy_collisions']}, time limit {r['greedy_time_limit']}, of which 2-cycles "
+                  f"{sum(c is not None and c <= 2 for c in g['loop_cells'])}); first success in training: "
                   f"{sum(f is not None for f in r['first_success_frame'])}/{L} seeds; "
-                  f"from jittered starts {fmt_ci(r['jittered_success'], 2)}; "
+                  f"from jittered starts {fmt_ci(r['jittered_success'], 2)}; own (sampled) policy from the start "
+                  f"{fmt_ci(r['own_policy_success'], 2)}; "
                   f"training-episode success, last 5 % of frames {fmt_ci(r['train_success_last'], 2)}  ({wall:.0f} s)",
                   flush=True)
             m, lo, hi = band(greedy_curve)
@@ -356,7 +395,7 @@ def fig7(args, written) -> dict:
         fig_c.suptitle(f"Fig. 7 setting, {map_name} map, start {start} -> goal {goal}: mean of {L} seeds, 95 % "
                        "bootstrap bands", fontsize=10)
         fig_c.tight_layout()
-        save(fig_c, os.path.join(args.figures, f"gridnav_fig7_{map_name}_curves.png"), written)
+        save(fig_c, os.path.join(args.figures, f"gridnav_fig7_{map_name}{state_tag(args)}_curves.png"), written)
         for ax in ax_t.flat[len(args.methods):]:
             ax.axis("off")
         handles, labels = ax_t.flat[0].get_legend_handles_labels()
@@ -369,7 +408,7 @@ def fig7(args, written) -> dict:
         fig_t.legend(handles, labels, loc="lower center", ncol=4, fontsize=9)
         fig_t.suptitle(f"Fig. 7 analogue, {map_name} map, after {T:.0e} frames", fontsize=11)
         fig_t.tight_layout(rect=(0, 0.04, 1, 0.97))
-        save(fig_t, os.path.join(args.figures, f"gridnav_fig7_{map_name}.png"), written)
+        save(fig_t, os.path.join(args.figures, f"gridnav_fig7_{map_name}{state_tag(args)}.png"), written)
     return out
 
 
@@ -428,11 +467,17 @@ def random_pairs(args, written) -> dict:
                 curve.append(g["success"].reshape(L, P).double().mean(1).numpy())
             wall = time.perf_counter() - t0
             curve = np.stack(curve, 1)  # [L, checks]
+            go = greedy_rollout(world, own_policy(runner), disc, learner, torch.Generator().manual_seed(1),
+                                args.nav_limit, start=starts.repeat(L, 1), goal=goals.repeat(L, 1))
             r = {"wall_s": wall, "frames": x, "curve": curve.tolist(), "held_out_success": mean_ci(curve[:, -1]),
-                 "held_out_collisions": float(g["collided"].double().mean()), "open_fraction": g["open_fraction"]}
+                 "held_out_collisions": float(g["collided"].double().mean()), "open_fraction": g["open_fraction"],
+                 "own_policy_held_out_success": mean_ci(go["success"].reshape(L, P).double().mean(1).numpy()),
+                 "own_policy_held_out_collisions": float(go["collided"].double().mean())}
             out.setdefault(map_name, {})[name] = r
             print(f"  {map_name:9s} {name:17s} greedy success on held-out pairs {fmt_ci(r['held_out_success'], 3)} "
-                  f"(collided {r['held_out_collisions']:.3f}; steps in the open-field state {r['open_fraction']:.2f})  "
+                  f"(collided {r['held_out_collisions']:.3f}; steps in the open-field state {r['open_fraction']:.2f}); "
+                  f"own (sampled) policy {fmt_ci(r['own_policy_held_out_success'], 3)} (collided "
+                  f"{r['own_policy_held_out_collisions']:.3f})  "
                   f"({wall:.0f} s)", flush=True)
             m, lo, hi = band(curve)
             axes[k].plot(x, m, color=COLORS[name], label=LABELS[name])
@@ -444,7 +489,7 @@ def random_pairs(args, written) -> dict:
     axes[0].legend(fontsize=8)
     fig.suptitle(f"Random starts and goals: mean of {L} seeds, 95 % bootstrap bands", fontsize=10)
     fig.tight_layout()
-    save(fig, os.path.join(args.figures, "gridnav_random_pairs.png"), written)
+    save(fig, os.path.join(args.figures, f"gridnav_random_pairs{state_tag(args)}.png"), written)
     return out
 
 
@@ -492,7 +537,7 @@ def reference(args, written) -> dict:
                    f"bearing follower (hand-written), {map_name} map: {r['fixed_steps']} steps")
         ax.legend(fontsize=8, loc="lower left")
         fig.tight_layout()
-        save(fig, os.path.join(args.figures, f"gridnav_reference_{map_name}.png"), written)
+        save(fig, os.path.join(args.figures, f"gridnav_reference_{map_name}{state_tag(args)}.png"), written)
     return out
 
 
@@ -544,7 +589,7 @@ def main(argv=None) -> list[str]:
     for part in args.parts:
         results[part] = parts[part](args, written)
     results["wall_s"] = time.perf_counter() - t0
-    path = os.path.join(args.out, f"grid_navigation_{'_'.join(args.parts)}.json")
+    path = os.path.join(args.out, f"grid_navigation_{'_'.join(args.parts)}{state_tag(args)}.json")
     with open(path, "w") as f:
         json.dump(results, f, indent=1)
     written.append(path)
