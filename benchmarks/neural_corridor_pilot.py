@@ -1,10 +1,15 @@
-"""Pilot: the CartPole-selected setting of each on-policy method, transferred unchanged to the reduced
-corridor task (room north 0, 16 robots; benchmarks/neural_comparison.py's make_env), 2e5 frames.
+"""Pilot: the CartPole-selected setting of each on-policy method, transferred unchanged to the robots:
+``--task corridor`` the reduced corridor task (room north 0, 16 robots; benchmarks/neural_comparison.py's
+make_env), 2e5 frames by default; ``corridor-room3`` the paper's room (north 3, time limit 400);
+``grid-sparse`` / ``grid-clustered`` the grid world's fixed start and goal of the Fig. 7 runs
+(examples/grid_navigation.py's PAIRS, time limit 1000; the network sees the 16 ranges and the goal's
+cos b, sin b and distance).
 
 Methods: qirl (AmplificationLoss lr 2e-3, k 2), amp-ppo (ClipPPOLoss on the amplitude actor, lr 5e-4,
 entropy 0.01), ppo (ClipPPOLoss, Categorical logits, lr 5e-4, entropy 0), all with
 ``qirl_torch.neural.train_on_policy`` (2048-frame batches, 4 x 4 minibatches, GAE 0.99/0.95, lr decay,
-clip 0.5). Greedy success of 32 evaluation robots (env seed 10 000 + seed), first episode.
+clip 0.5). Greedy success of 32 evaluation robots (env seed 10 000 + seed), first episode; and the
+success of the sampled policy (measurement for the amplitude actors), the same robots.
 
     OMP_NUM_THREADS=1 python benchmarks/neural_corridor_pilot.py --seeds 0,1 --out outputs/corridor_pilot.jsonl
 """
@@ -24,7 +29,29 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 SETTINGS = {"qirl": {"lr": 2e-3, "k": 2.0}, "amp-ppo": {"lr": 5e-4, "ent": 0.01}, "ppo": {"lr": 5e-4, "ent": 0.0}}
 
 
-def run(method: str, seed: int, frames: int) -> dict:
+def make_task(task: str, batch: int, seed: int):
+    """The env of a ``--task`` name (see the module docstring)."""
+    import neural_comparison as nc
+    from qirl_envs import CorridorEnv, GridNavEnv, office_floor_plan
+
+    if task == "corridor":
+        return nc.make_env("corridor", batch, seed)
+    if task == "corridor-room3":
+        return CorridorEnv(batch, plan=office_floor_plan(target_room=("north", 3)), max_steps=400, seed=seed)
+    if task in ("grid-sparse", "grid-clustered"):
+        sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "examples"))
+        from grid_navigation import PAIRS
+
+        m = task.split("-")[1]
+        start, goal = PAIRS[m]
+        return GridNavEnv(batch, maps=m, task="navigation", start=start, goal=goal, max_steps=1000, seed=seed)
+    raise ValueError(f"unknown task {task!r}")
+
+
+TASKS = ("corridor", "corridor-room3", "grid-sparse", "grid-clustered")
+
+
+def run(method: str, seed: int, frames: int, task: str = "corridor") -> dict:
     import neural_comparison as nc
     import qirl_torch.neural as qn
     from tensordict.nn import TensorDictModule
@@ -32,7 +59,7 @@ def run(method: str, seed: int, frames: int) -> dict:
     from torchrl.objectives import ClipPPOLoss
 
     torch.manual_seed(seed)
-    env = nc.make_env("corridor", 16, seed)
+    env = make_task(task, 16, seed)
     spec = env.observation_spec["observation"]
     s = SETTINGS[method]
     if method == "ppo":
@@ -52,9 +79,14 @@ def run(method: str, seed: int, frames: int) -> dict:
     qn.train_on_policy(env, actor, loss, opt, total_frames=frames, frames_per_batch=2048,
                        generator=torch.Generator().manual_seed(seed))
     train_s = time.time() - t0
-    ev = qn.evaluate_policy(nc.make_env("corridor", 32, 10_000 + seed), actor)
-    return {"method": method, "seed": seed, "frames": frames, "setting": s, "train_s": train_s,
-            "success": float(ev["success"].float().mean()), "collision": float(ev["collision"].float().mean())}
+    from tensordict.nn import InteractionType
+
+    ev = qn.evaluate_policy(make_task(task, 32, 10_000 + seed), actor)
+    ev_s = qn.evaluate_policy(make_task(task, 32, 20_000 + seed), actor, mode=InteractionType.RANDOM)
+    return {"task": task, "method": method, "seed": seed, "frames": frames, "setting": s, "train_s": train_s,
+            "success": float(ev["success"].float().mean()), "collision": float(ev["collision"].float().mean()),
+            "sampled_success": float(ev_s["success"].float().mean()),
+            "sampled_collision": float(ev_s["collision"].float().mean())}
 
 
 def main(argv=None) -> None:
@@ -62,13 +94,14 @@ def main(argv=None) -> None:
     p.add_argument("--methods", default=",".join(SETTINGS), help=f"comma list of {', '.join(SETTINGS)}")
     p.add_argument("--seeds", default="0,1", help="comma list of seeds (default 0,1)")
     p.add_argument("--frames", type=int, default=200_000, help="frames per run (default 2e5)")
+    p.add_argument("--task", default="corridor", choices=TASKS, help="robot task (default corridor: room north 0)")
     p.add_argument("--out", default="outputs/corridor_pilot.jsonl", help="JSON-lines file (appended)")
     a = p.parse_args(argv)
     torch.set_num_threads(1)
     os.makedirs(os.path.dirname(a.out) or ".", exist_ok=True)
     for seed in [int(x) for x in a.seeds.split(",")]:
         for m in a.methods.split(","):
-            res = run(m, seed, a.frames)
+            res = run(m, seed, a.frames, a.task)
             with open(a.out, "a") as f:
                 f.write(json.dumps(res) + "\n")
             print(json.dumps(res), flush=True)

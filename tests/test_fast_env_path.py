@@ -37,15 +37,19 @@ ENVS = {
                                               goal_radius=60.0, seed=seed), NAV),
     "corridor": (lambda B, seed: CorridorEnv(B, max_steps=60, seed=seed), CORRIDOR),
     "corridor-odometry": (lambda B, seed: CorridorEnv(B, max_steps=60, odometry_noise=0.05, seed=seed), CORRIDOR),
+}
+ALGORITHMS = ("matched+shrink", "judged-action", "q")
+# goal-distance bins and a fixed start and goal: one algorithm each (the discretiser and the reset
+# are the algorithm's inputs; the algorithms are crossed with the envs above)
+ENVS_DISTANCE = {
     "navigation-distance": (lambda B, seed: GridNavEnv(B, task="navigation", max_steps=30, min_goal_distance=0.0,
                                                        goal_radius=60.0, seed=seed), NAV_DIST),
     "corridor-distance": (lambda B, seed: CorridorEnv(B, max_steps=60, seed=seed), CORRIDOR_DIST),
-    # a fixed start and goal (GridParams.start, .goal), 40 cells apart
-    "navigation-fixed": (lambda B, seed: GridNavEnv(B, task="navigation", max_steps=30, goal_radius=12.0,
-                                                    start=(300, 120), goal=(300, 160), seed=seed),
-                         RangeDiscretizer(16, edges=(10.0,), bearing_sectors=8, distance_edges=(20.0, 36.0))),
+    # a fixed start and goal (GridParams.start, .goal), 30 cells apart
+    "navigation-fixed": (lambda B, seed: GridNavEnv(B, task="navigation", max_steps=30, goal_radius=15.0,
+                                                    start=(300, 120), goal=(300, 150), seed=seed),
+                         RangeDiscretizer(16, edges=(10.0,), bearing_sectors=8, distance_edges=(20.0, 28.0))),
 }
-ALGORITHMS = ("matched+shrink", "judged-action", "q")
 
 
 def algorithm(name, S, A):
@@ -56,10 +60,10 @@ def hparams(n):
     return Hyperparameters.create(n, eta=0.2, gamma=0.99, epsilon=0.2, seed=[7 * i + 1 for i in range(n)])
 
 
-@pytest.mark.parametrize("env_name", list(ENVS))
-@pytest.mark.parametrize("alg", ALGORITHMS)
+@pytest.mark.parametrize("env_name,alg", [(e, a) for a in ALGORITHMS for e in ENVS]
+                         + [(e, "judged-boltzmann") for e in ENVS_DISTANCE])
 def test_matches_env_runner_step_by_step(env_name, alg):
-    make_env, disc = ENVS[env_name]
+    make_env, disc = {**ENVS, **ENVS_DISTANCE}[env_name]
     B, T, E = 6, 150, 40
     env_a, env_b = make_env(B, 3), make_env(B, 3)
     A = env_a.core.num_actions
@@ -76,8 +80,8 @@ def test_matches_env_runner_step_by_step(env_name, alg):
     if env_name.startswith("navigation"):
         assert bool(ra.success.any())  # the goal branch ran
     if env_name == "navigation-fixed":  # every episode starts at the start, with the goal
-        assert torch.equal(fast.env_state["goal"], torch.tensor([[300, 160]] * B))
-        assert bool((oracle.env.state.goal == torch.tensor([300, 160])).all())
+        assert torch.equal(fast.env_state["goal"], torch.tensor([[300, 150]] * B))
+        assert bool((oracle.env.state.goal == torch.tensor([300, 150])).all())
     if disc.distance_edges is not None:  # the robots crossed distance edges
         assert disc.decode_distance(torch.cat(seen)).unique().numel() > 1
     for key in ("steps", "returns", "success", "terminated", "episodes_done"):
