@@ -219,7 +219,8 @@ def main(argv=None) -> list[str]:
     written = []
     for noise in args.noise:
         params = corridor_params(noise, args.max_steps, args.collision_reward)
-        tag = f"corridor_room{args.room}_noise{noise:g}" + ("" if args.collision_reward == -100 else f"_coll{-args.collision_reward:g}")
+        tag = (f"corridor_room{args.room}_noise{noise:g}" + ("" if args.collision_reward == -100 else f"_coll{-args.collision_reward:g}")
+               + (f"_dist{len(args.distance_edges) + 1}" if args.distance_edges else ""))
         train_plan, train_params = plan, params
         if args.train_starts == "corridor":  # exploring starts: uniform x in [1, 14] m, y 1 +- 0.3 m, any heading
             train_plan = dataclasses.replace(plan, start=(7.5, plan.start[1], 0.0))
