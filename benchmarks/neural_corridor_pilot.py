@@ -1,6 +1,8 @@
 """Pilot: the CartPole-selected setting of each on-policy method, transferred unchanged to the robots:
 ``--task corridor`` the reduced corridor task (room north 0, 16 robots; benchmarks/neural_comparison.py's
-make_env), 2e5 frames by default; ``corridor-room3`` the paper's room (north 3, time limit 400);
+make_env), 2e5 frames by default; ``corridor-room3`` the paper's room (north 3, time limit 400); ``corridor-room3-es`` the same with
+exploring starts in training (x uniform in 1-14 m, any heading, as examples/corridor.py
+``--train-starts corridor``) and the evaluation from the paper's start;
 ``grid-sparse`` / ``grid-clustered`` the grid world's fixed start and goal of the Fig. 7 runs
 (examples/grid_navigation.py's PAIRS, time limit 1000; the network sees the 16 ranges and the goal's
 cos b, sin b and distance).
@@ -36,8 +38,15 @@ def make_task(task: str, batch: int, seed: int):
 
     if task == "corridor":
         return nc.make_env("corridor", batch, seed)
-    if task == "corridor-room3":
+    if task in ("corridor-room3", "corridor-room3-es"):
         return CorridorEnv(batch, plan=office_floor_plan(target_room=("north", 3)), max_steps=400, seed=seed)
+    if task == "corridor-room3-es-train":  # exploring starts (examples/corridor.py --train-starts corridor)
+        import dataclasses
+        import math
+
+        plan = office_floor_plan(target_room=("north", 3))
+        plan = dataclasses.replace(plan, start=(7.5, plan.start[1], 0.0))
+        return CorridorEnv(batch, plan=plan, max_steps=400, start_jitter=(6.5, 0.3, math.pi), seed=seed)
     if task in ("grid-sparse", "grid-clustered"):
         sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "examples"))
         from grid_navigation import PAIRS
@@ -48,7 +57,7 @@ def make_task(task: str, batch: int, seed: int):
     raise ValueError(f"unknown task {task!r}")
 
 
-TASKS = ("corridor", "corridor-room3", "grid-sparse", "grid-clustered")
+TASKS = ("corridor", "corridor-room3", "corridor-room3-es", "grid-sparse", "grid-clustered")
 
 
 def run(method: str, seed: int, frames: int, task: str = "corridor") -> dict:
@@ -59,7 +68,7 @@ def run(method: str, seed: int, frames: int, task: str = "corridor") -> dict:
     from torchrl.objectives import ClipPPOLoss
 
     torch.manual_seed(seed)
-    env = make_task(task, 16, seed)
+    env = make_task(task + "-train" if task.endswith("-es") else task, 16, seed)
     spec = env.observation_spec["observation"]
     s = SETTINGS[method]
     if method == "ppo":
