@@ -35,9 +35,12 @@ TARGETS = {
 }
 #: wall time of the full command as the docs report it (2-core Xeon, shared)
 FULL_TIMES = {"fig3": "807 s", "fig4": "807 s", "robustness": "1844 s for those three methods",
-              "fig6": "10 min", "fig7": "4.6 min", "fig9": "3 min", "neural": "not timed in the docs; --quick (a third of the frames) takes 10 s of CPU",
+              "fig6": "10 min (four methods; judged-boltzmann, added since, comes on top)",
+              "fig7": "4.6 min (four methods; judged-boltzmann, added since, comes on top)",
+              "fig9": "3 min (four methods; judged-boltzmann, added since, comes on top)",
+              "neural": "not timed in the docs; --quick (a third of the frames) takes 10 s of CPU",
               "neural-cartpole": "152 runs, about 2.5 h of one core (two shards in parallel: docs/neural.md); --quick about 70 s of CPU",
-              "standard-tasks": "1892 s"}
+              "standard-tasks": "1892 s (13 methods; judged-boltzmann, added since, comes on top)"}
 
 
 def _description() -> str:
