@@ -32,6 +32,15 @@ from torchrl.data import Categorical
 from torchrl.envs.transforms import Transform
 
 
+def _bin_edges(values, what: str) -> torch.Tensor:
+    """Bin edges as float32 ``[n]``; ValueError (``what`` + the rule + the values) unless non-empty,
+    finite and strictly increasing."""
+    edges = torch.as_tensor(values, dtype=torch.float32).reshape(-1)
+    if edges.numel() < 1 or not bool(torch.isfinite(edges).all()) or bool((edges.diff() <= 0).any()):
+        raise ValueError(f"{what} a non-empty, finite, strictly increasing sequence, got {edges.tolist()}")
+    return edges
+
+
 class RangeDiscretizer:
     """Sector/bin discretiser (see the module docstring).
 
@@ -61,15 +70,9 @@ class RangeDiscretizer:
     ):
         if not isinstance(num_ranges, int) or num_ranges < 1:
             raise ValueError(f"num_ranges must be a positive int, got {num_ranges!r}")
-        edges = torch.as_tensor(edges, dtype=torch.float32).reshape(-1)
-        if edges.numel() < 1 or not bool(torch.isfinite(edges).all()) or bool((edges.diff() <= 0).any()):
-            raise ValueError(f"edges must be a non-empty, finite, strictly increasing sequence, got {edges.tolist()}")
+        edges = _bin_edges(edges, "edges must be")
         if distance_edges is not None:
-            distance_edges = torch.as_tensor(distance_edges, dtype=torch.float32).reshape(-1)
-            if (distance_edges.numel() < 1 or not bool(torch.isfinite(distance_edges).all())
-                    or bool((distance_edges.diff() <= 0).any())):
-                raise ValueError("distance_edges must be None or a non-empty, finite, strictly increasing sequence, "
-                                 f"got {distance_edges.tolist()}")
+            distance_edges = _bin_edges(distance_edges, "distance_edges must be None or")
         if not isinstance(bearing_sectors, int) or bearing_sectors < 0:
             raise ValueError(f"bearing_sectors must be an int >= 0, got {bearing_sectors!r}")
         if sensor_angles is None:
@@ -141,18 +144,21 @@ class RangeDiscretizer:
 
     def decode(self, index: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
         """State index int64 ``[B]`` -> ``(bins int64 [B, S], bearing bin int64 [B] or None)``."""
-        if not isinstance(index, torch.Tensor) or index.dtype != torch.int64:
-            raise TypeError(f"index must be an int64 tensor, got {getattr(index, 'dtype', type(index).__name__)}")
-        if index.numel() and (int(index.min()) < 0 or int(index.max()) >= self.num_states):
-            raise ValueError(f"index values must lie in [0, {self.num_states}), got min {int(index.min())}, max {int(index.max())}")
+        self._check_index(index)
         bins = (index[..., None] // self._radix.to(index.device)) % self.num_bins
         bearing = (index // self.range_states) % max(self.bearing_sectors, 1) if self.bearing_sectors else None
         return bins, bearing
 
     def decode_distance(self, index: torch.Tensor) -> torch.Tensor:
         """State index int64 ``[B]`` -> distance bin int64 ``[B]`` (0 without distance bins)."""
-        self.decode(index)  # checks
+        self._check_index(index)
         return index // (self.range_states * max(self.bearing_sectors, 1))
+
+    def _check_index(self, index) -> None:
+        if not isinstance(index, torch.Tensor) or index.dtype != torch.int64:
+            raise TypeError(f"index must be an int64 tensor, got {getattr(index, 'dtype', type(index).__name__)}")
+        if index.numel() and (int(index.min()) < 0 or int(index.max()) >= self.num_states):
+            raise ValueError(f"index values must lie in [0, {self.num_states}), got min {int(index.min())}, max {int(index.max())}")
 
     # ------------------------------------------------------------------ whole observation
     def __call__(self, observation: torch.Tensor) -> torch.Tensor:

@@ -230,15 +230,15 @@ class GridWorld:
         rows = mask.reshape(-1).nonzero().squeeze(1) if state is not None and mask is not None else None
         pick_rows = (lambda x: x) if rows is None else (lambda x: x[rows])  # noqa: E731
         m = pick_rows(map_id)
-        if start is None and self.start is not None:
-            start = self.start.expand(B, 2)
-        if goal is None and self.goal is not None:
-            goal = self.goal.expand(B, 2)
-        if start is None:
-            start = self._sample_free(m, pick_rows(u[:, 0]))
-        else:
+        if start is not None:
             start = pick_rows(self._check_cells(start, "start", B, map_id))
-        if goal is None:
+        elif self.start is not None:  # checked on every map at construction
+            start = self.start.expand(m.shape[0], 2).clone()
+        else:
+            start = self._sample_free(m, pick_rows(u[:, 0]))
+        if goal is None and self.goal is not None:
+            goal = self.goal.expand(m.shape[0], 2).clone()
+        elif goal is None:
             n = m.shape[0]
             cand = self._sample_free(m[:, None].expand(n, 16), pick_rows(u[:, 1:]))  # [n, 16, 2]
             dist = (cand - start[:, None]).to(torch.float64).norm(dim=-1)

@@ -53,6 +53,7 @@ import torch  # noqa: E402
 from qirl_envs import GridNavEnv, GridParams, GridWorld, RangeDiscretizer  # noqa: E402
 from qirl_envs.render import render_grid  # noqa: E402
 from qirl_torch import Hyperparameters, QLearning, probabilities  # noqa: E402
+from qirl_torch.baselines import selection_probabilities  # noqa: E402
 from qirl_torch.configs import config_hyperparameters, make_qirl  # noqa: E402
 from qirl_torch.evaluation import mean_ci, proportion_ci  # noqa: E402
 from qirl_torch.nav_runner import NavRunner  # noqa: E402
@@ -161,12 +162,9 @@ def own_policy(runner) -> torch.Tensor:
     if "amplitudes" in tables:
         p = probabilities(tables["amplitudes"]).to(torch.float64)
         return p / p.sum(-1, keepdim=True)
-    q = tables["q"].to(torch.float64)
-    if runner.algorithm.selection == "boltzmann":
-        return torch.softmax(q / hp.temperature.to(torch.float64)[:, None, None], -1)
-    eps = hp.epsilon.to(torch.float64)[:, None, None]
-    best = q == q.amax(-1, keepdim=True)
-    return (1 - eps) * best / best.sum(-1, keepdim=True) + eps / q.shape[-1]
+    q = tables["q"].transpose(0, 1)  # [S, L, A]: hp's per-learner [L] broadcast over states
+    mask = runner.algorithm.action_mask[:, None, :].expand(q.shape)
+    return selection_probabilities(q, mask, runner.algorithm.selection, hp).transpose(0, 1)
 
 
 # ------------------------------------------------------------------ curves

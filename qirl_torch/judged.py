@@ -116,14 +116,12 @@ class JudgedQiRL(QiRL):
         n_valid = valid.sum(-1).to(torch.float64)
         eps = hp.epsilon.to(torch.float64)
         n_greedy = greedy.sum(-1).to(torch.float64)
+        moved = greedy if self.target == "set" else torch.nn.functional.one_hot(action, power.shape[-1]).bool()
         if self.target == "set":
-            moved = greedy
             goal = (1 - eps) + eps * n_greedy / n_valid
         elif self.target == "action":  # the chosen action, to its epsilon-greedy probability
-            moved = torch.nn.functional.one_hot(action, power.shape[-1]).bool()
             goal = torch.where(greedy.gather(-1, action.unsqueeze(-1)).squeeze(-1), (1 - eps) / n_greedy, 0.0) + eps / n_valid
         else:  # the chosen action, to its Boltzmann probability
-            moved = torch.nn.functional.one_hot(action, power.shape[-1]).bool()
             boltzmann = selection_probabilities(q[rows, obs].to(torch.float64), valid, "boltzmann", hp)
             goal = boltzmann.gather(-1, action.unsqueeze(-1)).squeeze(-1)
         g = torch.where(moved, power, 0).sum(-1).to(torch.float64) / power.sum(-1).to(torch.float64)

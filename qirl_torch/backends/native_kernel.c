@@ -328,6 +328,21 @@ static int64_t reinforce_matched(const Job *j, float *row, const float *power, i
     return amplify_set_to(j, row, power, good, t);
 }
 
+/* baselines.selection_probabilities(..., "boltzmann") on one row: p = softmax(q / temp) over the mask
+   (torch.softmax: exp(x - max) / sum; masked actions 0) */
+static void boltzmann_probabilities(const float *qrow, const uint8_t *mask, int64_t A, double temp, double *p) {
+    double mx = -INFINITY, sum = 0.0;
+    for (int64_t a = 0; a < A; a++) {
+        p[a] = mask[a] ? (double)qrow[a] / temp : -INFINITY;
+        if (p[a] > mx) mx = p[a];
+    }
+    for (int64_t a = 0; a < A; a++) {
+        p[a] = exp(p[a] - mx);
+        sum += p[a];
+    }
+    for (int64_t a = 0; a < A; a++) p[a] /= sum;
+}
+
 /* judged.JudgedQiRL's amplification, after the Q update of (s, action), kappa in kappa_up:
    JUDGED_SET: the greedy set G of Q(s, .) over A(s) to g + kappa (T - g), T = (1 - eps) + eps |G| / |A(s)|;
    JUDGED_ACTION: the chosen action to p + kappa (T_a - p), T_a its epsilon-greedy probability
@@ -349,13 +364,12 @@ static int64_t reinforce_judged(const Job *j, float *row, const float *power, co
         in_set += good[a] ? power[a] : 0.0f;
     }
     if (j->target_kind == JUDGED_ACTION || j->target_kind == JUDGED_BOLTZMANN) {
-        double t_a = (good[action] ? (1 - eps) / (double)n_greedy : 0.0) + eps / (double)n_valid;
-        if (j->target_kind == JUDGED_BOLTZMANN) { /* torch.softmax: exp(x - max) / sum */
-            double mx = -INFINITY, sum = 0.0;
-            for (int64_t a = 0; a < A; a++)
-                if (mask[a] && (double)qrow[a] / temp > mx) mx = (double)qrow[a] / temp;
-            for (int64_t a = 0; a < A; a++) sum += mask[a] ? exp((double)qrow[a] / temp - mx) : 0.0;
-            t_a = exp((double)qrow[action] / temp - mx) / sum;
+        double t_a, boltzmann[MAX_ACTIONS];
+        if (j->target_kind == JUDGED_BOLTZMANN) {
+            boltzmann_probabilities(qrow, mask, A, temp, boltzmann);
+            t_a = boltzmann[action];
+        } else {
+            t_a = (good[action] ? (1 - eps) / (double)n_greedy : 0.0) + eps / (double)n_valid;
         }
         double p = (double)power[action] / (double)total;
         for (int64_t a = 0; a < A; a++) good[a] = a == action;
@@ -398,16 +412,7 @@ static int64_t select_action(const Job *j, int64_t bi, int64_t kb, const float *
     int64_t A = j->A;
     double p[MAX_ACTIONS];
     if (j->selection == SEL_BOLTZMANN) {
-        double temp = j->temperature[bi], mx = -INFINITY, sum = 0.0;
-        for (int64_t a = 0; a < A; a++) {
-            p[a] = mask[a] ? (double)qrow[a] / temp : -INFINITY;
-            if (p[a] > mx) mx = p[a];
-        }
-        for (int64_t a = 0; a < A; a++) {
-            p[a] = exp(p[a] - mx);
-            sum += p[a];
-        }
-        for (int64_t a = 0; a < A; a++) p[a] /= sum;
+        boltzmann_probabilities(qrow, mask, A, j->temperature[bi], p);
         return sample_categorical(p, A, uniform(j->key_explore[kb], counter));
     }
     int explore = uniform(j->key_explore[kb], counter) < j->epsilon[bi];
