@@ -98,13 +98,16 @@ def make_runner(name, map_name, task, L, steps, args, disc, pair=None, env_seed=
 
 
 def state_tag(args) -> str:
-    """Suffix of the navigation parts' file names: "" for 2048 states, "_distN" with N distance bins."""
-    return f"_dist{len(args.distance_edges) + 1}" if args.distance_edges else ""
+    """Suffix of the navigation parts' file names: "" for 2048 states, "_distN" with N distance bins,
+    "_bearN" with N != 8 bearing sectors."""
+    tag = f"_dist{len(args.distance_edges) + 1}" if args.distance_edges else ""
+    return tag + (f"_bear{args.bearings}" if args.bearings != 8 else "")
 
 
 def navigation_discretizer(args) -> RangeDiscretizer:
-    """8 sectors x blocked/free (edge 10 cells) x 8 goal-bearing sectors, x ``--distance-edges`` bins."""
-    return RangeDiscretizer(16, edges=(10.0,), bearing_sectors=8, distance_edges=args.distance_edges or None)
+    """8 sectors x blocked/free (edge 10 cells) x ``--bearings`` goal-bearing sectors (default 8), x
+    ``--distance-edges`` bins."""
+    return RangeDiscretizer(16, edges=(10.0,), bearing_sectors=args.bearings, distance_edges=args.distance_edges or None)
 
 
 # ------------------------------------------------------------------ greedy rollouts (torch env core)
@@ -498,6 +501,7 @@ def bearing_follower(disc: RangeDiscretizer, order=(0, -1, 1, -2, 2, -3, 3, 4)) 
     a memoryless policy over this discretisation can reach."""
     bins, bearing = disc.decode(torch.arange(disc.num_states))
     free = bins == disc.num_bins - 1  # [S, 8]
+    bearing = bearing * 8 // disc.bearing_sectors  # the compass move of the bearing sector (8 moves)
     action = bearing.clone()
     for o in reversed(order):
         k = (bearing + o) % 8
@@ -566,6 +570,8 @@ def main(argv=None) -> list[str]:
     parser.add_argument("--distance-edges", type=lambda v: tuple(float(x) for x in v.split(",") if x), default=(),
                         help="goal-distance bin edges in cells, comma-separated, for fig7/random/reference "
                              "(default none: 2048 states; e.g. 25,50,100,150,200,300,400: 8 bins, 16384 states)")
+    parser.add_argument("--bearings", type=int, default=8,
+                        help="goal-bearing sectors of the discretiser for fig7/random/reference (default 8)")
     parser.add_argument("--checkpoints", type=int, default=None,
                         help="greedy evaluations along training (default 20; quick 5)")
     args = parser.parse_args(argv)

@@ -34,6 +34,8 @@ its parameters and its generator; its own TorchRL state is not updated by the ru
 
 from __future__ import annotations
 
+import hashlib
+
 import torch
 
 from qirl_envs.corridor import Corridor
@@ -44,10 +46,14 @@ from . import rng
 from .backends import nav as _nav
 from .backends import native
 from .baselines import QLearning, TDControl
+from .checkpoint_io import CheckpointError, read_checkpoint, require, require_same_hparams, tensor_copies, write_checkpoint
 from .env_runner import RunnerResult
 from .hyperparameters import Hyperparameters
 from .judged import JudgedQiRL
-from .validation import check_count, check_tables, specs
+from .validation import _check_finite, _check_interval, _check_layout, check_count, check_finite_result, check_tables, specs
+
+#: version of :meth:`NavRunner.state_dict`'s layout
+CHECKPOINT_VERSION = 1
 
 _MASK32 = 0xFFFFFFFF
 
@@ -354,10 +360,16 @@ class NavRunner:
             check_tables(self.tables, self._table_specs, self.action_mask, "NavRunner.tables")
             self._checked_versions = versions
 
-    def run(self, max_steps: int | None = None, check_every: int = 64) -> RunnerResult:
+    def run(self, max_steps: int | None = None, check_every: int = 64, checkpoint_path: str | None = None,
+            checkpoint_every: int = 100_000) -> RunnerResult:
         """Step until every learner has finished its episodes (or ``max_steps`` more steps); the
-        stopping check runs every ``check_every`` steps, as :meth:`EnvRunner.run`."""
+        stopping check runs every ``check_every`` steps, as :meth:`EnvRunner.run`.
+
+        With ``checkpoint_path``, :meth:`save_checkpoint` writes the whole runner there every
+        ``checkpoint_every`` steps and at the end; a runner built the same way that
+        :meth:`load_checkpoint`-s it goes on exactly as this one would have."""
         check_count(check_every, "check_every")
+        check_count(checkpoint_every, "checkpoint_every")
         if max_steps is not None:
             check_count(max_steps, "max_steps", 0)
         self._check_tables()
@@ -367,6 +379,10 @@ class NavRunner:
             if (self.counter - start) % check_every == 0 and bool(finished.all()):
                 break
             self._step()
+            if checkpoint_path is not None and (self.counter - start) % checkpoint_every == 0:
+                self.save_checkpoint(checkpoint_path)
+        if checkpoint_path is not None:
+            self.save_checkpoint(checkpoint_path)
         return self.result()
 
     def result(self) -> RunnerResult:
@@ -379,6 +395,116 @@ class NavRunner:
     def greedy_actions(self) -> torch.Tensor:
         """Each learner's greedy (QiRL: most probable) action in every state, int64 ``[L, S]``."""
         return self.algorithm.greedy_actions(self.tables, self.hp)
+
+    # ------------------------------------------------------------------ checkpoints
+    def _setup(self) -> dict:
+        """What a checkpoint must have been written with: the algorithm (its repr: configuration
+        and options), the env kind, parameters and maps (a digest), the discretiser, the sizes (ints and strings, so ``weights_only`` loads it)."""
+        d = self.discretizer
+        disc = (f"sectors={d.members.int().tolist()} edges={d.edges.tolist()} bearing_sectors={d.bearing_sectors} "
+                f"bearing_columns={list(d.bearing_columns)} distance_edges="
+                f"{None if d.distance_edges is None else d.distance_edges.tolist()} distance_column={d.distance_column}")
+        world = (self.core.grids,) if self.grid else (self.core.segments, self.core.target_rect)
+        digest = hashlib.sha1()
+        for t in world:  # the maps / the floor plan
+            digest.update(t.detach().cpu().contiguous().numpy().tobytes())
+        return {"algorithm": repr(self.algorithm), "env": type(self.core).__name__, "params": repr(self.core.params),
+                "world": digest.hexdigest(),
+                "discretizer": disc, "batch_size": self.batch_size, "robots_per_learner": self.robots_per_learner,
+                "num_states": self.num_states, "num_actions": self.num_actions, "num_episodes": self.num_episodes}
+
+    def state_dict(self) -> dict:
+        """Everything an exact resume needs: tables, the robots' and learners' state and records
+        (``state``), the robots' poses (``env_state``), the step counter and the env generator's
+        state (the corridor's noise and every reset are drawn from it). Plain tensors, ints and
+        strings: ``torch.load(weights_only=True)`` reads it."""
+        return {"version": CHECKPOINT_VERSION, "kind": "NavRunner", "algorithm": self.algorithm.name,
+                "setup": self._setup(), "counter": self.counter, "started": self._started,
+                "tables": dict(self.tables), "state": dict(self.state), "env_state": dict(self.env_state),
+                "generator": self.env.generator.get_state(), "hparams": self.hp.state_dict()}
+
+    def load_state_dict(self, sd: dict) -> None:
+        """Restore a :meth:`state_dict` of a runner built the same way (same env, parameters,
+        discretiser, algorithm, hyperparameters, sizes); the env's generator is set to the saved
+        state. All or nothing: everything the kernel indexes with or reads (states, actions, map
+        ids, cells, poses, counters, tables) is checked on copies before anything is assigned.
+        Raises :class:`~qirl_torch.checkpoint_io.CheckpointError` (a ``ValueError``) for another
+        kind or set-up, ``ValueError``/``TypeError`` naming the bad entry and value otherwise."""
+        what = "checkpoint"
+        if not isinstance(sd, dict):
+            raise CheckpointError(f"a NavRunner checkpoint must be a dict, got {type(sd).__name__}")
+        if sd.get("version") != CHECKPOINT_VERSION or sd.get("kind") != "NavRunner":
+            raise CheckpointError(f"checkpoint version {sd.get('version')!r}, kind {sd.get('kind')!r} is not a "
+                                  f"NavRunner checkpoint of version {CHECKPOINT_VERSION}")
+        if require(sd, "algorithm", str, what) != self.algorithm.name:
+            raise CheckpointError(f"checkpoint is for algorithm {sd['algorithm']!r}, this runner runs {self.algorithm.name!r}")
+        setup, mine = require(sd, "setup", dict, what), self._setup()
+        for key, value in mine.items():
+            if setup.get(key) != value:
+                raise CheckpointError(f"checkpoint setup {key!r} is {setup.get(key)!r}, this runner's is {value!r}")
+        require_same_hparams(sd, self.hp, what, "runner")
+        counter = require(sd, "counter", int, what)
+        if not 0 <= counter < 2**32:
+            raise ValueError(f"{what}['counter'] must lie in [0, 2^32), got {counter}")
+        started = require(sd, "started", bool, what)
+        gen_state = require(sd, "generator", torch.Tensor, what)
+        try:  # a throwaway generator tells whether the state is one
+            torch.Generator(device=self.env.generator.device).set_state(gen_state.clone())
+        except (RuntimeError, TypeError, ValueError) as exc:
+            raise ValueError(f"{what}['generator'] is not a torch.Generator state ({exc})") from None
+        copies = {group: tensor_copies(sd, group, "cpu", what) for group in ("tables", "state", "env_state")}
+        check_tables(copies["tables"], self._table_specs, self.action_mask, f"{what}.tables")
+        check_finite_result(copies["tables"], f"{what}.tables")
+        self._check_state(copies["state"], f"{what}.state")
+        self._check_env_state(copies["env_state"], f"{what}.env_state", started)
+        for group, target in (("tables", self.tables), ("state", self.state), ("env_state", self.env_state)):
+            for key, value in copies[group].items():
+                target[key].copy_(value)  # in place: the kernel points at these tensors
+        self.env.generator.set_state(gen_state.clone())
+        self.counter, self._started, self._failed = counter, started, None
+
+    def _check_state(self, st: dict, where: str) -> None:
+        _check_layout(st, specs(self.state), where)
+        S, A, E, R = self.num_states, self.num_actions, self.num_episodes, self.robots_per_learner
+        limit = self.core.params.max_steps
+        for key, hi in (("state", S - 1), ("next_state", S - 1), ("action", A - 1), ("episode_steps", limit),
+                        ("episode", E + R - 1), ("steps", limit)):
+            _check_interval(st[key], f"{where}[{key!r}]", 0, hi)
+        for key in ("terminated", "truncated", "finished", "success", "rec_terminated"):
+            _check_interval(st[key], f"{where}[{key!r}]", 0, 1)
+        for key in ("reward", "episode_return", "returns"):
+            _check_finite(st[key], f"{where}[{key!r}]")
+        _check_interval(st["status"], f"{where}['status'] (a runner that stopped on an error)", 0, 0)
+        wrong = (st["finished"] == 1) != (st["episode"] >= E)
+        if bool(wrong.any()):
+            l = int(wrong.nonzero()[0])
+            raise ValueError(f"{where}['finished'] of learner {l} is {int(st['finished'][l])} with "
+                             f"{int(st['episode'][l])} of {E} episodes done")
+
+    def _check_env_state(self, es: dict, where: str, started: bool) -> None:
+        """The robots' poses, which the kernel indexes with (before the first step, only the
+        layout: the first step resets every robot)."""
+        _check_layout(es, specs(self.env_state), where)
+        if not started:
+            return
+        _check_interval(es["t"], f"{where}['t']", 0, self.core.params.max_steps)
+        if self.grid:
+            _check_interval(es["map_id"], f"{where}['map_id']", 0, self.core.num_maps - 1)
+            B, m = self.batch_size, es["map_id"]
+            self.core._check_cells(es["xy"], f"{where}['xy']", B, m, free=True)
+            self.core._check_cells(es["goal"], f"{where}['goal']", B, m, free=False)
+        else:
+            for key in ("pose", "odom"):
+                _check_finite(es[key], f"{where}[{key!r}]")
+
+    def save_checkpoint(self, path: str) -> None:
+        """Write :meth:`state_dict` to ``path`` atomically and durably
+        (:func:`qirl_torch.checkpoint_io.write_checkpoint`)."""
+        write_checkpoint(self.state_dict(), path)
+
+    def load_checkpoint(self, path: str) -> None:
+        """Resume from :meth:`save_checkpoint`'s file (``weights_only=True``; see :meth:`load_state_dict`)."""
+        self.load_state_dict(read_checkpoint(path, map_location="cpu", kind="NavRunner"))
 
 
 __all__ = ["NavRunner", "robot_keys"]

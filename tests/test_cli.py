@@ -151,9 +151,26 @@ def test_navigation_train_and_eval(tmp_path, capsys):
     ev = json.load(open(os.path.join(run, "metrics", "eval.json")))
     assert ev["learners"] == 2 and ev["frames"] == 600
     assert os.path.isfile(os.path.join(run, "figures", "eval_trajectories.png"))
-    with pytest.raises(SystemExit) as exc:
-        main(["train", "--resume", run])
-    assert exc.value.code == 2 and "only tabular runs" in capsys.readouterr().err
+
+    # stopped at a lockstep step, resumed: the same runner and metrics as the uninterrupted run
+    part_out = str(tmp_path / "part")
+    assert main(["train", "qirl/GridWander-v0", "--config", "q-learning", "--seeds", "2", "--frames", "600",
+                 "--log-every", "200", "--max-episode-steps", "100", "--out", part_out, "--quiet",
+                 "--max-steps", "400"]) == 0
+    part = only_run(part_out)
+    assert torch.load(os.path.join(part, "checkpoints", "runner.pt"), weights_only=True)["counter"] == 400
+    assert main(["train", "--resume", part, "--quiet"]) == 0
+    assert "resuming" in capsys.readouterr().out
+    a = torch.load(os.path.join(run, "checkpoints", "runner.pt"), weights_only=True)
+    b = torch.load(os.path.join(part, "checkpoints", "runner.pt"), weights_only=True)
+    assert a["counter"] == b["counter"] == 600
+    for group in ("tables", "state", "env_state"):
+        for key in a[group]:
+            assert torch.equal(a[group][key], b[group][key]), (group, key)
+    full_scalars, part_scalars = read_scalars(run)["train"], read_scalars(part)["train"]
+    for name, (steps, values) in full_scalars.items():
+        got = dict(zip(*part_scalars[name]))
+        assert all(got[s] == v for s, v in zip(steps, values)), name
 
 
 def test_reproduce_writes_a_run_directory(tmp_path, capsys):

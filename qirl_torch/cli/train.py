@@ -268,16 +268,19 @@ def build_nav(cfg):
 
 
 def run_nav(run, cfg, runner, lock, args) -> dict:
-    import torch
-
+    """Train in segments of ``log_every`` lockstep steps; after each, the whole runner goes to
+    ``checkpoints/runner.pt`` (:meth:`NavRunner.save_checkpoint`, so ``--resume`` continues
+    exactly) and a metric row is logged."""
     from ..checkpoint_io import write_checkpoint
     from ..run_dir import progress
     from ..torchrl.logging import log_metrics
 
     logger = run.logger("train", cfg.get("logger", "csv"))
+    ckpt = run.file("checkpoints", "runner.pt")
     R, every = cfg["robots"], cfg["log_every"]
     stop = lock if args.max_steps is None else min(lock, args.max_steps)
     bar = progress(total=lock * R, desc=f"{cfg['config']} on {cfg['env']}", quiet=args.quiet, unit="frame")
+    bar.update(runner.counter * R)
 
     def metrics():
         st = runner.state
@@ -288,23 +291,31 @@ def run_nav(run, cfg, runner, lock, args) -> dict:
         m["collision_rate"] = float(coll.sum() / total)
         return m
 
+    saved = runner.counter
     try:
         while runner.counter < stop:
             target = min((runner.counter // every + 1) * every, stop)
             runner.run(max_steps=target - runner.counter)
+            runner.save_checkpoint(ckpt)
+            saved = runner.counter
             log_metrics(logger, metrics(), step=runner.counter * R)
             bar.update(runner.counter * R - bar.n)
             if bool(runner.state["finished"].bool().all()):
                 break
+    except KeyboardInterrupt:
+        bar.close()
+        print(f"\ninterrupted; the checkpoint holds lockstep step {saved}: continue exactly with "
+              f"qirl train --resume {run.path}")
+        raise
     finally:
         bar.close()
     if bool(runner.state["finished"].bool().any()):
         raise RuntimeError("a learner ran out of episode records (raise --frames' record budget)")
+    runner.save_checkpoint(ckpt)
     write_checkpoint({"kind": "nav", "tables": dict(runner.tables), "counter": runner.counter,
                       "hparams": runner.hp.state_dict()}, run.file("checkpoints", "tables.pt"))
     final = metrics()
     final["frames"] = runner.counter * R
-    del torch
     return final
 
 
@@ -317,12 +328,15 @@ def main(args) -> int:
             raise UsageError("--resume takes everything from RUN_DIR/config.json; do not give ENV as well")
         run = RunDir.open(args.resume)
         cfg = run.read_config()
-        if cfg.get("kind") != "tabular":
-            raise UsageError(f"{args.resume}: only tabular runs can be resumed (NavRunner has no checkpoints)")
-        task, learner = build_tabular(cfg)
-        ckpt = os.path.join(run.path, "checkpoints", "learner.pt")
-        learner.load_checkpoint(ckpt)
-        print(f"resuming {run.path} at lockstep step {learner.counter}")
+        if cfg.get("kind") == "tabular":
+            task, learner = build_tabular(cfg)
+            learner.load_checkpoint(os.path.join(run.path, "checkpoints", "learner.pt"))
+            counter = learner.counter
+        else:
+            task, runner, lock = build_nav(cfg)
+            runner.load_checkpoint(os.path.join(run.path, "checkpoints", "runner.pt"))
+            counter = runner.counter
+        print(f"resuming {run.path} at lockstep step {counter}")
     else:
         cfg = resolve(args)
         name = args.name or f"{cfg['env'].replace('/', '-').replace(':', '')}-{cfg['config']}"
@@ -343,6 +357,8 @@ def main(args) -> int:
         print(f"{cfg['learners']} learners x {cfg['robots']} robots, {cfg['frames']} frames per learner of "
               f"{cfg['config']} on {cfg['env']}")
         final = run_nav(run, cfg, runner, lock, args)
+        if runner.counter < lock and not bool(runner.state["finished"].bool().all()):
+            print(f"stopped at lockstep step {runner.counter} (--max-steps); continue with: qirl train --resume {run.path}")
     summary(run, cfg, final)
     return 0
 
