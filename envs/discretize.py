@@ -16,8 +16,12 @@ The paper does not say how 16 continuous ranges become a state of its table. Our
    distance ``d`` (the observation's column after ``sin b``) gets bin ``#{edges <= d}``, as the
    ranges do. Without it the states of the open field (every sector free) cover most of a map, and
    progress towards the goal changes no state (docs/results-navigation.md).
-5. **Index** (mixed radix, sector 0 least significant):
-   ``s = sum_j k_j K^j + K^S (g + max(G, 1) d)``; ``num_states = K^S * max(G, 1) * D``.
+5. **Last move** (optional, ``move_column``, ``num_moves = A``): the observation column holding the
+   robot's previous move (``GridParams(last_move=True)``: 0..A-1, -1 after a reset) gets bin
+   ``m = move + 1`` in ``0..A`` (rounded; NaN and values outside [-1, A-1] are clamped into
+   0..A). ``M = A + 1`` bins; without it ``M = 1``.
+6. **Index** (mixed radix, sector 0 least significant):
+   ``s = sum_j k_j K^j + K^S (g + max(G, 1) (d + D m))``; ``num_states = K^S * max(G, 1) * D * M``.
 
 Defaults: 8 sectors x 3 bins = 6561 states (x 8 bearings = 52 488 for navigation), no distance bins; see
 ``docs/envs.md`` for the edges we use per env and why.
@@ -55,6 +59,9 @@ class RangeDiscretizer:
             distance bins, ``D = 1``).
         distance_column: observation column of the goal distance (default the column after
             ``sin b``: ``bearing_columns[1] + 1``).
+        move_column: observation column of the previous move (``GridWorld.move_column``), or None
+            (no move bins).
+        num_moves: ``A``, the number of moves (default 8, the grid's).
     """
 
     def __init__(
@@ -67,6 +74,8 @@ class RangeDiscretizer:
         sensor_angles=None,
         distance_edges=None,
         distance_column: int | None = None,
+        move_column: int | None = None,
+        num_moves: int = 8,
     ):
         if not isinstance(num_ranges, int) or num_ranges < 1:
             raise ValueError(f"num_ranges must be a positive int, got {num_ranges!r}")
@@ -106,8 +115,15 @@ class RangeDiscretizer:
         if isinstance(distance_column, bool) or not isinstance(distance_column, int) or distance_column < 0:
             raise ValueError(f"distance_column must be an int >= 0, got {distance_column!r}")
         self.distance_column = distance_column
+        if move_column is not None and (isinstance(move_column, bool) or not isinstance(move_column, int)
+                                        or move_column < 0):
+            raise ValueError(f"move_column must be None or an int >= 0, got {move_column!r}")
+        if isinstance(num_moves, bool) or not isinstance(num_moves, int) or num_moves < 1:
+            raise ValueError(f"num_moves must be a positive int, got {num_moves!r}")
+        self.move_column, self.num_moves = move_column, num_moves
+        self.move_bins = 1 if move_column is None else num_moves + 1
         self.range_states = self.num_bins**self.num_sectors
-        self.num_states = self.range_states * max(bearing_sectors, 1) * self.distance_bins
+        self.num_states = self.range_states * max(bearing_sectors, 1) * self.distance_bins * self.move_bins
         if self.num_states > 2**62:
             raise ValueError(f"{self.num_states} states do not fit an int64 index; use fewer sectors or bins")
         self._radix = self.num_bins ** torch.arange(self.num_sectors, dtype=torch.int64)
@@ -132,14 +148,22 @@ class RangeDiscretizer:
         """Distance bin, int64 ``[B]``: ``#{distance_edges <= d}`` (NaN: the last bin, as the ranges)."""
         return torch.bucketize(distance.contiguous(), self.distance_edges.to(distance.device), right=True)
 
+    def move_bin(self, move: torch.Tensor) -> torch.Tensor:
+        """Move bin, int64 ``[B]``: ``round(move) + 1`` clamped into ``0..num_moves`` (NaN: 0)."""
+        m = torch.nan_to_num(move.to(torch.float64), nan=-1.0).round().clamp(-1, self.num_moves - 1)
+        return m.to(torch.int64) + 1
+
     def encode_bins(self, bins: torch.Tensor, bearing: torch.Tensor | None = None,
-                    distance: torch.Tensor | None = None) -> torch.Tensor:
-        """``bins`` int64 ``[B, S]`` (+ bearing bin ``[B]``, + distance bin ``[B]``) -> state index int64 ``[B]``."""
+                    distance: torch.Tensor | None = None, move: torch.Tensor | None = None) -> torch.Tensor:
+        """``bins`` int64 ``[B, S]`` (+ bearing bin ``[B]``, + distance bin ``[B]``, + move bin
+        ``[B]``) -> state index int64 ``[B]``."""
         s = (bins * self._radix.to(bins.device)).sum(-1)
         if self.bearing_sectors:
             s = s + self.range_states * bearing
         if self.distance_edges is not None:
             s = s + self.range_states * max(self.bearing_sectors, 1) * distance
+        if self.move_column is not None:
+            s = s + self.range_states * max(self.bearing_sectors, 1) * self.distance_bins * move
         return s
 
     def decode(self, index: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
@@ -152,7 +176,12 @@ class RangeDiscretizer:
     def decode_distance(self, index: torch.Tensor) -> torch.Tensor:
         """State index int64 ``[B]`` -> distance bin int64 ``[B]`` (0 without distance bins)."""
         self._check_index(index)
-        return index // (self.range_states * max(self.bearing_sectors, 1))
+        return (index // (self.range_states * max(self.bearing_sectors, 1))) % self.distance_bins
+
+    def decode_move(self, index: torch.Tensor) -> torch.Tensor:
+        """State index int64 ``[B]`` -> move bin int64 ``[B]`` (previous move + 1; 0 without move bins)."""
+        self._check_index(index)
+        return index // (self.range_states * max(self.bearing_sectors, 1) * self.distance_bins)
 
     def _check_index(self, index) -> None:
         if not isinstance(index, torch.Tensor) or index.dtype != torch.int64:
@@ -178,7 +207,13 @@ class RangeDiscretizer:
                 raise ValueError(f"distance column {self.distance_column} is outside an observation of shape "
                                  f"{tuple(observation.shape)}")
             distance = self.distance_bin(observation[..., self.distance_column])
-        return self.encode_bins(bins, bearing, distance)
+        move = None
+        if self.move_column is not None:
+            if observation.shape[-1] <= self.move_column:
+                raise ValueError(f"move column {self.move_column} is outside an observation of shape "
+                                 f"{tuple(observation.shape)}")
+            move = self.move_bin(observation[..., self.move_column])
+        return self.encode_bins(bins, bearing, distance, move)
 
     encode = __call__
 

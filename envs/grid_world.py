@@ -17,6 +17,10 @@ Tasks (``GridParams.task``):
     with ``b`` the goal bearing (robot frame = world axes, the robot has no heading), float32 [B, 19].
   * ``"wander"`` (obstacle avoidance, Fig. 6): +1 per step survived, -100 on collision, no goal.
     Observation: the 16 ranges, float32 ``[B, 16]``.
+With ``GridParams.last_move`` the observation gets one more, last column: the robot's previous
+move (0..7; -1 after a reset), what its own odometry tells it. It lets a memoryless table tell
+apart places that read alike but were entered from different sides (``RangeDiscretizer``'s
+``move_column``; docs/results-navigation.md, "last move").
 Episodes are truncated (not terminated) after ``max_steps`` steps.
 """
 
@@ -53,6 +57,7 @@ class GridParams:
     survive_reward: float = 1.0  # wander
     start: tuple[int, int] | None = None  # a fixed start cell (x, y) of every episode; None: sampled
     goal: tuple[int, int] | None = None  # a fixed goal cell (x, y), navigation only; None: sampled
+    last_move: bool = False  # the previous move (0..7, -1 after a reset) as a last observation column
 
     def __post_init__(self):
         for name in ("start", "goal"):
@@ -64,6 +69,8 @@ class GridParams:
                 object.__setattr__(self, name, tuple(v))
         if self.goal is not None and self.task != "navigation":
             raise ValueError(f"a fixed goal needs task 'navigation', got task {self.task!r}")
+        if not isinstance(self.last_move, bool):
+            raise ValueError(f"last_move must be a bool, got {self.last_move!r}")
         if self.task not in TASKS:
             raise ValueError(f"task must be one of {TASKS}, got {self.task!r}")
         for name in ("robot_radius",):
@@ -81,24 +88,33 @@ class GridParams:
 @dataclass
 class GridState:
     """Per-robot state: ``xy`` int64 [B, 2] (cell x, y), ``goal`` int64 [B, 2], ``map_id`` int64
-    [B], ``t`` int64 [B] (steps taken in the episode)."""
+    [B], ``t`` int64 [B] (steps taken in the episode), ``last_move`` int64 [B] (the previous
+    move, -1 after a reset; None is read as -1 everywhere)."""
 
     xy: torch.Tensor
     goal: torch.Tensor
     map_id: torch.Tensor
     t: torch.Tensor
+    last_move: torch.Tensor | None = None
+
+    def moves(self) -> torch.Tensor:
+        """``last_move``, with -1 where it is None."""
+        return torch.full_like(self.t, -1) if self.last_move is None else self.last_move
 
     def where(self, mask: torch.Tensor, other: "GridState") -> "GridState":
         """Take ``other``'s entries where ``mask`` (bool [B]) is set, else this state's."""
         out = {}
         for f in dataclasses.fields(self):
             a, b = getattr(self, f.name), getattr(other, f.name)
+            if f.name == "last_move":
+                a, b = self.moves(), other.moves()
             m = mask.reshape(-1, *([1] * (a.ndim - 1)))
             out[f.name] = torch.where(m, b, a)
         return GridState(**out)
 
     def clone(self) -> "GridState":
-        return GridState(*(getattr(self, f.name).clone() for f in dataclasses.fields(self)))
+        return GridState(*(None if getattr(self, f.name) is None else getattr(self, f.name).clone()
+                           for f in dataclasses.fields(self)))
 
 
 def move_offsets(step_size: int) -> torch.Tensor:
@@ -161,10 +177,14 @@ class GridWorld:
         self.paths = path_offsets(self.moves).to(self.device)  # [8, n, 2]
         self.num_actions = 8
         self.goal_dim = 3 if params.task == "navigation" else 0
-        self.obs_dim = params.num_sensors + self.goal_dim
+        self.obs_dim = params.num_sensors + self.goal_dim + int(params.last_move)
         diag = math.hypot(self.width, self.height)
         hi = [params.max_range] * params.num_sensors + ([1.0, 1.0, diag] if self.goal_dim else [])
         lo = [0.0] * params.num_sensors + ([-1.0, -1.0, 0.0] if self.goal_dim else [])
+        if params.last_move:
+            lo, hi = lo + [-1.0], hi + [float(self.num_actions - 1)]
+        #: column of the previous move in the observation (None without ``params.last_move``)
+        self.move_column = self.obs_dim - 1 if params.last_move else None
         self.obs_low = torch.tensor(lo, dtype=torch.float32, device=self.device)
         self.obs_high = torch.tensor(hi, dtype=torch.float32, device=self.device)
 
@@ -187,12 +207,15 @@ class GridWorld:
     def observe(self, state: GridState) -> torch.Tensor:
         """Observation float32 ``[B, obs_dim]`` (layout in the module docstring)."""
         ranges = read_ranges(self.tables, state.map_id, state.xy)
-        if not self.goal_dim:
-            return ranges
-        d = (state.goal - state.xy).to(torch.float32)
-        dist = d.norm(dim=-1, keepdim=True)
-        bearing = torch.atan2(d[:, 1:2], d[:, 0:1])
-        return torch.cat([ranges, torch.cos(bearing), torch.sin(bearing), dist], -1)
+        cols = [ranges]
+        if self.goal_dim:
+            d = (state.goal - state.xy).to(torch.float32)
+            dist = d.norm(dim=-1, keepdim=True)
+            bearing = torch.atan2(d[:, 1:2], d[:, 0:1])
+            cols += [torch.cos(bearing), torch.sin(bearing), dist]
+        if self.params.last_move:
+            cols.append(state.moves().to(torch.float32)[:, None])
+        return cols[0] if len(cols) == 1 else torch.cat(cols, -1)
 
     # ------------------------------------------------------------------ pure dynamics
     def reset(
@@ -248,13 +271,15 @@ class GridWorld:
         else:
             goal = pick_rows(self._check_cells(goal, "goal", B, map_id, free=False))
         if rows is None:
-            new = GridState(start, goal, map_id, torch.zeros(B, dtype=torch.int64, device=dev))
+            new = GridState(start, goal, map_id, torch.zeros(B, dtype=torch.int64, device=dev),
+                            torch.full((B,), -1, dtype=torch.int64, device=dev))
         else:
             new = GridState(state.xy.index_put((rows,), start), state.goal.index_put((rows,), goal),
-                            state.map_id.index_put((rows,), m), state.t.index_put((rows,), torch.zeros_like(rows)))
+                            state.map_id.index_put((rows,), m), state.t.index_put((rows,), torch.zeros_like(rows)),
+                            state.moves().index_put((rows,), torch.full_like(rows, -1)))
         if rows is None or prev_obs is None:
             return new, self.observe(new)
-        sub = GridState(new.xy[rows], new.goal[rows], new.map_id[rows], new.t[rows])
+        sub = GridState(new.xy[rows], new.goal[rows], new.map_id[rows], new.t[rows], new.last_move[rows])
         return new, prev_obs.index_put((rows,), self.observe(sub))
 
     def step(self, state: GridState, action: torch.Tensor):
@@ -271,7 +296,7 @@ class GridWorld:
         end = path[torch.arange(path.shape[0], device=path.device), first]
         end = torch.stack([end[:, 0].clamp(0, self.width - 1), end[:, 1].clamp(0, self.height - 1)], -1)
         t = state.t + 1
-        new = GridState(end, state.goal, state.map_id, t)
+        new = GridState(end, state.goal, state.map_id, t, action.to(torch.int64))
         if p.task == "navigation":
             d2 = (end - state.goal).square().sum(-1)
             reached = ~collided & (d2 <= p.goal_radius**2)

@@ -91,7 +91,7 @@ def make_runner(name, map_name, task, L, steps, args, disc, pair=None, env_seed=
     (``GridParams.start``, ``.goal``). ``runner.core`` is the env's ``GridWorld`` (for rollouts)."""
     start, goal = pair if pair is not None else (None, None)
     params = GridParams(task=task, max_steps=args.wander_limit if task == "wander" else args.nav_limit,
-                        start=start, goal=goal)
+                        start=start, goal=goal, last_move=task == "navigation" and args.last_move)
     env = GridNavEnv(L, map_name, params=params, seed=env_seed)
     episodes = steps // 2 + 100 if task == "wander" else steps // 20 + 100
     return NavRunner(env, algorithm(name, disc.num_states), hyperparameters(name, L, args), episodes, disc)
@@ -101,13 +101,19 @@ def state_tag(args) -> str:
     """Suffix of the navigation parts' file names: "" for 2048 states, "_distN" with N distance bins,
     "_bearN" with N != 8 bearing sectors."""
     tag = f"_dist{len(args.distance_edges) + 1}" if args.distance_edges else ""
-    return tag + (f"_bear{args.bearings}" if args.bearings != 8 else "")
+    return tag + (f"_bear{args.bearings}" if args.bearings != 8 else "") + ("_move" if args.last_move else "")
 
 
 def navigation_discretizer(args) -> RangeDiscretizer:
     """8 sectors x blocked/free (edge 10 cells) x ``--bearings`` goal-bearing sectors (default 8), x
-    ``--distance-edges`` bins."""
-    return RangeDiscretizer(16, edges=(10.0,), bearing_sectors=args.bearings, distance_edges=args.distance_edges or None)
+    ``--distance-edges`` bins, x 9 previous-move bins with ``--last-move`` (the observation's column 19)."""
+    return RangeDiscretizer(16, edges=(10.0,), bearing_sectors=args.bearings, distance_edges=args.distance_edges or None,
+                            move_column=19 if args.last_move else None)
+
+
+def nav_params(args, **kwargs) -> GridParams:
+    """The navigation task's parameters: ``--nav-limit``, ``--last-move``, and ``kwargs``."""
+    return GridParams(task="navigation", max_steps=args.nav_limit, last_move=args.last_move, **kwargs)
 
 
 # ------------------------------------------------------------------ greedy rollouts (torch env core)
@@ -137,7 +143,7 @@ def greedy_rollout(world: GridWorld, greedy: torch.Tensor, disc: RangeDiscretize
         else:
             action = greedy[learner, s]
         state2, obs2, reward, term, _ = world.step(state, action)
-        state.xy = torch.where(alive[:, None], state2.xy, state.xy)  # robots that are done stay put
+        state = state.where(alive, state2)  # robots that are done stay put
         obs = torch.where(alive[:, None], obs2, obs)
         success |= alive & term & (reward > 0)
         collided |= alive & term & (reward <= 0)
@@ -450,7 +456,7 @@ def random_pairs(args, written) -> dict:
     out = {}
     fig, axes = plt.subplots(1, 2, figsize=(11, 3.8))
     for k, map_name in enumerate(MAPS):
-        params = GridParams(task="navigation", max_steps=args.nav_limit)
+        params = nav_params(args)
         world = GridWorld(map_name, params)
         # held-out pairs: another generator than the training env's (seed 0)
         state, _ = world.reset(P, torch.Generator().manual_seed(12345))
@@ -515,13 +521,13 @@ def reference(args, written) -> dict:
     print(f"Reference (not learned): the bearing follower over the same {disc.num_states} states")
     for map_name in MAPS:
         start, goal = PAIRS[map_name]
-        world = GridWorld(map_name, GridParams(task="navigation", max_steps=args.nav_limit, start=start, goal=goal))
+        world = GridWorld(map_name, nav_params(args, start=start, goal=goal))
         g = greedy_rollout(world, policy, disc, torch.zeros(1, dtype=torch.int64), torch.Generator().manual_seed(0),
                            args.nav_limit, keep_paths=True)
         jit = jittered_starts(world, 200, 20, torch.Generator().manual_seed(7))
         gj = greedy_rollout(world, policy, disc, torch.zeros(200, dtype=torch.int64), torch.Generator().manual_seed(0),
                             args.nav_limit, start=jit)
-        rw = GridWorld(map_name, GridParams(task="navigation", max_steps=args.nav_limit))
+        rw = GridWorld(map_name, nav_params(args))
         state, _ = rw.reset(100, torch.Generator().manual_seed(12345))  # the held-out pairs of the "random" part
         gr = greedy_rollout(rw, policy, disc, torch.zeros(100, dtype=torch.int64), torch.Generator().manual_seed(0),
                             args.nav_limit, start=state.xy, goal=state.goal)
@@ -572,6 +578,9 @@ def main(argv=None) -> list[str]:
                              "(default none: 2048 states; e.g. 25,50,100,150,200,300,400: 8 bins, 16384 states)")
     parser.add_argument("--bearings", type=int, default=8,
                         help="goal-bearing sectors of the discretiser for fig7/random/reference (default 8)")
+    parser.add_argument("--last-move", action="store_true",
+                        help="fig7/random: the robot's previous move in the observation and the state (x 9 states; "
+                             "GridParams(last_move=True))")
     parser.add_argument("--checkpoints", type=int, default=None,
                         help="greedy evaluations along training (default 20; quick 5)")
     args = parser.parse_args(argv)

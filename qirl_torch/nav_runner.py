@@ -185,6 +185,14 @@ class NavRunner:
                 raise ValueError(f"the discretizer reads the goal distance from column {d.distance_column}, the env "
                                  f"writes it to column {col}")
 
+        if d.move_column is not None:
+            if not self.grid or not core.params.last_move:
+                raise ValueError("move_column needs the previous move in the observation: a grid env with "
+                                 "GridParams(last_move=True)")
+            if d.move_column != core.move_column or d.num_moves != core.num_actions:
+                raise ValueError(f"the discretizer reads {d.num_moves} moves from column {d.move_column}, the env "
+                                 f"writes {core.num_actions} moves to column {core.move_column}")
+
     def _fixed_cell(self, cell, name):
         """The env's fixed start / goal cell (GridParams.start, .goal), a private int64 [2] copy the
         kernel reads, checked inside the map once more; None where it is sampled."""
@@ -206,6 +214,7 @@ class NavRunner:
                        n_ranges=d.num_ranges, n_sectors=d.num_sectors, n_edges=d.edges.numel(),
                        bearing_sectors=d.bearing_sectors, range_states=d.range_states, max_steps=p.max_steps,
                        n_dist_edges=0 if d.distance_edges is None else d.distance_edges.numel(),
+                       move_bins=d.move_bins,
                        step_reward=float(p.step_reward), goal_reward=float(p.goal_reward),
                        collision_reward=float(p.collision_reward))
         tensors = dict(members=c(d.members, u8), edges=c(d.edges, f32), radix=c(d._radix, i64),
@@ -403,7 +412,8 @@ class NavRunner:
         d = self.discretizer
         disc = (f"sectors={d.members.int().tolist()} edges={d.edges.tolist()} bearing_sectors={d.bearing_sectors} "
                 f"bearing_columns={list(d.bearing_columns)} distance_edges="
-                f"{None if d.distance_edges is None else d.distance_edges.tolist()} distance_column={d.distance_column}")
+                f"{None if d.distance_edges is None else d.distance_edges.tolist()} distance_column={d.distance_column} "
+                f"move_column={d.move_column} num_moves={d.num_moves}")
         world = (self.core.grids,) if self.grid else (self.core.segments, self.core.target_rect)
         digest = hashlib.sha1()
         for t in world:  # the maps / the floor plan

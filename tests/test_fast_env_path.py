@@ -49,6 +49,13 @@ ENVS_DISTANCE = {
     "navigation-fixed": (lambda B, seed: GridNavEnv(B, task="navigation", max_steps=30, goal_radius=15.0,
                                                     start=(300, 120), goal=(300, 150), seed=seed),
                          RangeDiscretizer(16, edges=(10.0,), bearing_sectors=8, distance_edges=(20.0, 28.0))),
+    # the previous move in the observation and the state (GridParams.last_move), with and without a goal
+    "navigation-move": (lambda B, seed: GridNavEnv(B, task="navigation", max_steps=30, min_goal_distance=0.0,
+                                                   goal_radius=60.0, last_move=True, seed=seed),
+                        RangeDiscretizer(16, edges=(10.0,), bearing_sectors=8, distance_edges=(100.0, 200.0),
+                                         move_column=19)),
+    "wander-move": (lambda B, seed: GridNavEnv(B, maps="clustered", task="wander", max_steps=40, last_move=True,
+                                               seed=seed), RangeDiscretizer(16, edges=(10.0,), move_column=16)),
 }
 
 
@@ -84,6 +91,8 @@ def test_matches_env_runner_step_by_step(env_name, alg):
         assert bool((oracle.env.state.goal == torch.tensor([300, 150])).all())
     if disc.distance_edges is not None:  # the robots crossed distance edges
         assert disc.decode_distance(torch.cat(seen)).unique().numel() > 1
+    if disc.move_column is not None:  # every move bin, "none" (after a reset) included, was entered
+        assert disc.decode_move(torch.cat(seen)).unique().numel() == 9
     for key in ("steps", "returns", "success", "terminated", "episodes_done"):
         assert torch.equal(getattr(ra, key), getattr(rb, key)), key
     assert ra.total_steps == rb.total_steps == T
@@ -299,3 +308,16 @@ def test_tabular_update_native_refuses_what_it_cannot_run():
         TabularUpdate(LearnerTables(make_qirl("matched"), mask, num_learners=2), backend="native")
     with pytest.raises(ValueError, match="backend must be"):
         TabularUpdate(LearnerTables(make_qirl("matched"), mask), backend="fast")
+
+
+def test_move_bins_need_the_move_column():
+    disc = RangeDiscretizer(16, edges=(10.0,), bearing_sectors=8, move_column=19)
+    hp = hparams(2)
+    with pytest.raises(ValueError, match=r"GridParams\(last_move=True\)"):
+        NavRunner(GridNavEnv(2, task="navigation", seed=0), make_qirl("judged-action"), hp, 5, disc)
+    wrong = RangeDiscretizer(16, edges=(10.0,), bearing_sectors=8, move_column=18)
+    with pytest.raises(ValueError, match="reads 8 moves from column 18, the env writes 8 moves to column 19"):
+        NavRunner(GridNavEnv(2, task="navigation", last_move=True, seed=0), make_qirl("judged-action"), hp, 5, wrong)
+    with pytest.raises(ValueError, match="a grid env with"):
+        NavRunner(CorridorEnv(2, seed=0), make_qirl("judged-action"), hp, 5,
+                  RangeDiscretizer(6, sectors=None, edges=(0.5, 1.5), sensor_angles=ANGLES, move_column=6))

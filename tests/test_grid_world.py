@@ -314,3 +314,56 @@ def test_fixed_start_and_goal_errors():
         GridWorld("sparse", GridParams(start=(700, 10)))
     with pytest.raises(ValueError, match=r"params.start \[0, 0\] is in collision"):
         GridWorld("sparse", GridParams(start=(0, 0)))
+
+
+def test_last_move_in_the_observation():
+    """GridParams.last_move: the last column is the previous move, -1 after a (partial) reset."""
+    w = GridWorld("sparse", GridParams(last_move=True))
+    assert w.obs_dim == 20 and w.move_column == 19 and w.obs_high[-1] == 7 and w.obs_low[-1] == -1
+    g = torch.Generator().manual_seed(2)
+    state, obs = w.reset(4, g)
+    assert obs[:, 19].tolist() == [-1.0] * 4
+    action = torch.tensor([0, 3, 5, 7])
+    state, obs, *_ = w.step(state, action)
+    assert obs[:, 19].tolist() == [0.0, 3.0, 5.0, 7.0] and torch.equal(state.last_move, action)
+    plain = GridWorld("sparse")
+    assert torch.equal(obs[:, :19], plain.observe(state))  # the other columns are the plain env's
+    mask = torch.tensor([False, True, False, True])
+    again, obs2 = w.reset(4, g, state=state, mask=mask, prev_obs=obs)
+    assert obs2[:, 19].tolist() == [0.0, -1.0, 5.0, -1.0] and torch.equal(obs2, w.observe(again))
+    wander = GridWorld("sparse", GridParams(task="wander", last_move=True))
+    assert wander.obs_dim == 17 and wander.move_column == 16
+    with pytest.raises(ValueError, match="last_move must be a bool, got 1"):
+        GridParams(last_move=1)
+
+
+def test_discretizer_move_bins_against_a_loop():
+    """Move bins: the index against a plain loop over the mixed radix, clamping, and the round trip."""
+    d = RangeDiscretizer(16, sectors=4, edges=(5.0, 15.0), bearing_sectors=8, distance_edges=(50.0,), move_column=19)
+    assert d.num_states == 3**4 * 8 * 2 * 9 and d.move_bins == 9
+    g = torch.Generator().manual_seed(4)
+    n = 200
+    ranges = torch.rand(n, 16, generator=g) * 20
+    b = torch.rand(n, generator=g) * 2 * math.pi - math.pi
+    dist = torch.rand(n, generator=g) * 100
+    move = torch.randint(-1, 8, (n,), generator=g).to(torch.float32)
+    move[:4] = torch.tensor([float("nan"), -3.0, 9.0, 2.4])  # clamped / rounded: bins 0, 0, 8, 3
+    obs = torch.cat([ranges, torch.cos(b)[:, None], torch.sin(b)[:, None], dist[:, None], move[:, None]], -1)
+    s = d(obs)
+    bins, bearing = d.range_bins(ranges), d.bearing_bin(obs[:, 16], obs[:, 17])
+    for i in range(n):
+        v = move[i].item()
+        m = 0 if math.isnan(v) else min(max(round(v), -1), 7) + 1
+        k = int(dist[i].item() >= 50.0)
+        ref = sum(int(bins[i, j]) * 3**j for j in range(4)) + 81 * (int(bearing[i]) + 8 * (k + 2 * m))
+        assert int(s[i]) == ref, i
+    assert d.decode_move(s)[:4].tolist() == [0, 0, 8, 3]
+    idx = torch.arange(d.num_states)
+    b2, g2 = d.decode(idx)
+    assert torch.equal(d.encode_bins(b2, g2, d.decode_distance(idx), d.decode_move(idx)), idx)
+    with pytest.raises(ValueError, match="move_column must be None or an int >= 0, got -2"):
+        RangeDiscretizer(move_column=-2)
+    with pytest.raises(ValueError, match="num_moves must be a positive int, got 0"):
+        RangeDiscretizer(move_column=3, num_moves=0)
+    with pytest.raises(ValueError, match="move column 19"):
+        d(torch.zeros(2, 19))

@@ -44,10 +44,10 @@ enum { TASK_NAVIGATION = 0, TASK_WANDER = 1 };
     F(int64_t, B) F(int64_t, R) F(int64_t, E) F(int64_t, env)                                                \
     /* discretiser: N ranges; members [n_sectors, N]; edges [n_edges] float32; radix [n_sectors];            \
        G bearing sectors (0: none); range_states = K^n_sectors; goal-distance edges [n_dist_edges] float32  \
-       (0: no distance bins) */                                                                             \
+       (0: no distance bins); move_bins (1: none; A + 1: the grid robot's previous move + 1) */             \
     F(int64_t, n_ranges) F(int64_t, n_sectors) F(const uint8_t *, members) F(int64_t, n_edges)               \
     F(const float *, edges) F(const int64_t *, radix) F(int64_t, bearing_sectors) F(int64_t, range_states)   \
-    F(int64_t, n_dist_edges) F(const float *, dist_edges)                                                    \
+    F(int64_t, n_dist_edges) F(const float *, dist_edges) F(int64_t, move_bins)                              \
     /* rewards, time limit */                                                                                \
     F(int64_t, max_steps) F(double, step_reward) F(double, goal_reward) F(double, collision_reward)           \
     F(double, survive_reward)                                                                                \
@@ -101,9 +101,10 @@ static inline int64_t nav_bucket(const float *edges, int64_t n, float x) {
     return bin;
 }
 
-/* RangeDiscretizer.__call__ on one observation: ranges [n_ranges], the goal bearing's (cos b, sin b)
-   and the goal distance */
-static int64_t nav_discretise(const NavJob *nv, const float *ranges, float cos_b, float sin_b, float dist) {
+/* RangeDiscretizer.__call__ on one observation: ranges [n_ranges], the goal bearing's (cos b, sin b),
+   the goal distance and the previous move (-1: none) */
+static int64_t nav_discretise(const NavJob *nv, const float *ranges, float cos_b, float sin_b, float dist,
+                              int64_t move) {
     int64_t index = 0, N = nv->n_ranges;
     for (int64_t j = 0; j < nv->n_sectors; j++) {
         float mn = INFINITY; /* masked_fill(inf).amin: NaN propagates */
@@ -120,11 +121,16 @@ static int64_t nav_discretise(const NavJob *nv, const float *ranges, float cos_b
     }
     if (nv->n_dist_edges)
         index += nv->range_states * (G ? G : 1) * nav_bucket(nv->dist_edges, nv->n_dist_edges, dist);
+    if (nv->move_bins > 1) { /* RangeDiscretizer.move_bin: move + 1, clamped */
+        int64_t m = move + 1;
+        m = m < 0 ? 0 : (m > nv->move_bins - 1 ? nv->move_bins - 1 : m);
+        index += nv->range_states * (G ? G : 1) * (nv->n_dist_edges + 1) * m;
+    }
     return index;
 }
 
 /* ------------------------------------------------------------------ grid world (envs/grid_world.py) */
-static int64_t grid_observe(const NavJob *nv, int64_t b) {
+static int64_t grid_observe(const NavJob *nv, int64_t b, int64_t move) {
     const int64_t m = nv->map_id[b], x = nv->xy[2 * b], y = nv->xy[2 * b + 1], H = nv->H, W = nv->W;
     float ranges[NAV_MAX_SENSORS], cos_b = 1.0f, sin_b = 0.0f, dist = 0.0f;
     const float *cell = nv->range_table + ((m * H + y) * W + x) * nv->n_ranges; /* one cache line per cell */
@@ -135,7 +141,7 @@ static int64_t grid_observe(const NavJob *nv, int64_t b) {
         cos_b = cosf(bearing), sin_b = sinf(bearing);
         dist = sqrtf(dx * dx + dy * dy); /* exact: integer squares below 2^24 */
     }
-    return nav_discretise(nv, ranges, cos_b, sin_b, dist);
+    return nav_discretise(nv, ranges, cos_b, sin_b, dist, move);
 }
 
 /* GridWorld.step for robot b without the observation (grid_observe) */
@@ -188,10 +194,10 @@ static int64_t grid_reset(const NavJob *nv, int64_t b) {
         grid_sample_free(nv, m, u[0], &sx, &sy);
     nv->xy[2 * b] = sx, nv->xy[2 * b + 1] = sy;
     nv->t[b] = 0;
-    if (nv->task == TASK_WANDER) return grid_observe(nv, b);
+    if (nv->task == TASK_WANDER) return grid_observe(nv, b, -1);
     if (nv->fixed_goal) {
         nv->goal[2 * b] = nv->fixed_goal[0], nv->goal[2 * b + 1] = nv->fixed_goal[1];
-        return grid_observe(nv, b);
+        return grid_observe(nv, b, -1);
     }
     for (int64_t c = 0; c < 16; c++) {
         grid_sample_free(nv, m, u[1 + c], &cx[c], &cy[c]);
@@ -201,7 +207,7 @@ static int64_t grid_reset(const NavJob *nv, int64_t b) {
     }
     pick = pick < 0 ? far : pick;
     nv->goal[2 * b] = cx[pick], nv->goal[2 * b + 1] = cy[pick];
-    return grid_observe(nv, b);
+    return grid_observe(nv, b, -1);
 }
 
 /* ------------------------------------------------------------------ corridor (envs/corridor.py) */
@@ -271,7 +277,7 @@ static int64_t corridor_observe(const NavJob *nv, int64_t b) {
     }
     float gx = nv->goal_xy[0] - odom[0], gy = nv->goal_xy[1] - odom[1];
     float bearing = atan2f(gy, gx) - odom[2];
-    return nav_discretise(nv, fused, cosf(bearing), sinf(bearing), sqrtf(gx * gx + gy * gy));
+    return nav_discretise(nv, fused, cosf(bearing), sinf(bearing), sqrtf(gx * gx + gy * gy), -1);
 }
 
 /* Corridor.step for robot b; returns the next state index */
@@ -374,7 +380,7 @@ static void nav_move(const NavJob *nv, int64_t b0, int64_t b1) {
         nv->reward[b] = reward, nv->terminated[b] = term, nv->truncated[b] = trunc;
     }
     if (nv->env == NAV_GRID)
-        for (int64_t b = b0; b < b1; b++) nv->next_state[b] = grid_observe(nv, b);
+        for (int64_t b = b0; b < b1; b++) nv->next_state[b] = grid_observe(nv, b, nv->action[b]);
 }
 
 /* the update pass of learner l (its robots in order) and its records; 0 or an ERR_ code (status set) */
