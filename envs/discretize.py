@@ -45,6 +45,13 @@ def _bin_edges(values, what: str) -> torch.Tensor:
     return edges
 
 
+def _column(observation: torch.Tensor, column: int, what: str) -> torch.Tensor:
+    """``observation[..., column]``; ValueError naming ``what`` where the column is missing."""
+    if observation.shape[-1] <= column:
+        raise ValueError(f"{what} column {column} is outside an observation of shape {tuple(observation.shape)}")
+    return observation[..., column]
+
+
 class RangeDiscretizer:
     """Sector/bin discretiser (see the module docstring).
 
@@ -203,16 +210,10 @@ class RangeDiscretizer:
             bearing = self.bearing_bin(observation[..., c], observation[..., s])
         distance = None
         if self.distance_edges is not None:
-            if observation.shape[-1] <= self.distance_column:
-                raise ValueError(f"distance column {self.distance_column} is outside an observation of shape "
-                                 f"{tuple(observation.shape)}")
-            distance = self.distance_bin(observation[..., self.distance_column])
+            distance = self.distance_bin(_column(observation, self.distance_column, "distance"))
         move = None
         if self.move_column is not None:
-            if observation.shape[-1] <= self.move_column:
-                raise ValueError(f"move column {self.move_column} is outside an observation of shape "
-                                 f"{tuple(observation.shape)}")
-            move = self.move_bin(observation[..., self.move_column])
+            move = self.move_bin(_column(observation, self.move_column, "move"))
         return self.encode_bins(bins, bearing, distance, move)
 
     encode = __call__
