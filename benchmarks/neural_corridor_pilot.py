@@ -59,7 +59,11 @@ def make_task(task: str, batch: int, seed: int):
 TASKS = ("corridor", "corridor-room3", "corridor-room3-es", "grid-sparse", "grid-clustered")
 
 
-def run(method: str, seed: int, frames: int, task: str = "corridor") -> dict:
+def run(method: str, seed: int, frames: int, task: str = "corridor", reward_scale: float = 1.0,
+        entropy: float | None = None) -> dict:
+    """One training run and its evaluation. ``reward_scale`` multiplies the training rewards
+    (TorchRL's ``RewardScaling``; the evaluation envs are unscaled), ``entropy`` overrides the
+    PPO methods' entropy coefficient."""
     import neural_comparison as nc
     import qirl_torch.neural as qn
     from tensordict.nn import TensorDictModule
@@ -68,8 +72,14 @@ def run(method: str, seed: int, frames: int, task: str = "corridor") -> dict:
 
     torch.manual_seed(seed)
     env = make_task(task + "-train" if task.endswith("-es") else task, 16, seed)
+    if reward_scale != 1.0:
+        from torchrl.envs import RewardScaling, TransformedEnv
+
+        env = TransformedEnv(env, RewardScaling(loc=0.0, scale=reward_scale))
     spec = env.observation_spec["observation"]
-    s = SETTINGS[method]
+    s = dict(SETTINGS[method])
+    if entropy is not None and method != "qirl":
+        s["ent"] = entropy
     if method == "ppo":
         actor = ProbabilisticActor(TensorDictModule(nc.mlp(spec, env.action_spec.space.n, 64), ["observation"], ["logits"]),
                                    in_keys=["logits"], distribution_class=torch.distributions.Categorical,
@@ -91,7 +101,8 @@ def run(method: str, seed: int, frames: int, task: str = "corridor") -> dict:
 
     ev = qn.evaluate_policy(make_task(task, 32, 10_000 + seed), actor)
     ev_s = qn.evaluate_policy(make_task(task, 32, 20_000 + seed), actor, mode=InteractionType.RANDOM)
-    return {"task": task, "method": method, "seed": seed, "frames": frames, "setting": s, "train_s": train_s,
+    return {"task": task, "method": method, "seed": seed, "frames": frames, "setting": s, "reward_scale": reward_scale,
+            "train_s": train_s,
             "success": float(ev["success"].float().mean()), "collision": float(ev["collision"].float().mean()),
             "sampled_success": float(ev_s["success"].float().mean()),
             "sampled_collision": float(ev_s["collision"].float().mean())}
@@ -104,12 +115,14 @@ def main(argv=None) -> None:
     p.add_argument("--frames", type=int, default=200_000, help="frames per run (default 2e5)")
     p.add_argument("--task", default="corridor", choices=TASKS, help="robot task (default corridor: room north 0)")
     p.add_argument("--out", default="outputs/corridor_pilot.jsonl", help="JSON-lines file (appended)")
+    p.add_argument("--reward-scale", type=float, default=1.0, help="training rewards x this (default 1; e.g. 0.01)")
+    p.add_argument("--entropy", type=float, default=None, help="entropy coefficient of ppo / amp-ppo (default: theirs)")
     a = p.parse_args(argv)
     torch.set_num_threads(1)
     os.makedirs(os.path.dirname(a.out) or ".", exist_ok=True)
     for seed in [int(x) for x in a.seeds.split(",")]:
         for m in a.methods.split(","):
-            res = run(m, seed, a.frames, a.task)
+            res = run(m, seed, a.frames, a.task, a.reward_scale, a.entropy)
             with open(a.out, "a") as f:
                 f.write(json.dumps(res) + "\n")
             print(json.dumps(res), flush=True)
