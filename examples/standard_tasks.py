@@ -70,7 +70,8 @@ def make_method(name: str, mdp):
     return make_qirl(name)
 
 
-def run_method(mdp, starts_p, method: str, etas, seeds: int, episodes: int, max_steps: int, segment: int, seed: int):
+def run_method(mdp, starts_p, method: str, etas, seeds: int, episodes: int, max_steps: int, segment: int, seed: int,
+               epsilon: float = 0.1):
     """Train len(etas) x seeds learners; return per-learner final values and the curve."""
     rng = np.random.default_rng(seed)
     B = len(etas) * seeds
@@ -78,7 +79,7 @@ def run_method(mdp, starts_p, method: str, etas, seeds: int, episodes: int, max_
     eta = torch.tensor(etas, dtype=torch.float64).repeat_interleave(seeds)
     extra = config_hyperparameters(method) if method in CONFIGURATIONS else {}
     hp = Hyperparameters.create(B, eta=eta, gamma=GAMMA, seed=torch.arange(B) + 1000 * seed, start_state=starts,
-                                epsilon=0.1, temperature=1.0, **extra)
+                                **{"epsilon": epsilon, "temperature": 1.0, **extra})
     learner = TabularLearner(mdp, make_method(method, mdp), hp, episodes, max_steps)
     v_star = value_iteration(mdp, GAMMA)[0][starts]
     curve, curve_values = [], []  # (mean episode, fraction within 10 %, mean value); per-learner values
@@ -197,6 +198,9 @@ def main(argv=None) -> list[str]:
     ap.add_argument("--seeds", type=int, default=30, help="learners per task, method and eta (default 30)")
     ap.add_argument("--episodes-scale", type=float, default=1.0, help="multiply every task's episode budget")
     ap.add_argument("--segment", type=int, default=2000, help="lockstep steps between curve evaluations")
+    ap.add_argument("--epsilon", type=float, default=0.1,
+                    help="epsilon of every method that has one (epsilon-greedy selection; the judged configurations' "
+                         "exploration floor; default 0.1)")
     ap.add_argument("--quick", action="store_true", help="two tasks, three methods, 4 seeds, 10 %% of the episodes")
     ap.add_argument("--out", default=os.path.join("outputs", "standard_tasks"),
                     help="folder for results.json and tables.md (default outputs/standard_tasks)")
@@ -227,7 +231,8 @@ def main(argv=None) -> list[str]:
         episodes = max(1, int(episodes * args.episodes_scale))
         runs = {}
         for method in args.methods:
-            r = run_method(mdp, starts_p, method, args.etas, args.seeds, episodes, max_steps, args.segment, seed=0)
+            r = run_method(mdp, starts_p, method, args.etas, args.seeds, episodes, max_steps, args.segment, seed=0,
+                           epsilon=args.epsilon)
             runs[method] = r
             print(f"{task:6s} {method:15s} optimal {np.mean(r['optimal']):.3f} within10% {np.mean(r['close']):.3f} "
                   f"({r['backend']}, {r['seconds']:.1f} s)", flush=True)
