@@ -231,8 +231,9 @@ def main(argv=None) -> list[str]:
                "torch": torch.__version__, "methods": {}}
         for name in args.methods:
             t0 = time.perf_counter()
-            hp = Hyperparameters.create(L, eta=args.eta, gamma=0.99, epsilon=args.epsilon, temperature=args.temperature,
-                                        seed=list(range(L)), **({} if name.startswith("q-") else config_hyperparameters(name)))
+            extra = {} if name.startswith("q-") else config_hyperparameters(name)  # k, phases; --epsilon wins
+            hp = Hyperparameters.create(L, **{**extra, **dict(eta=args.eta, gamma=0.99, epsilon=args.epsilon,
+                                                              temperature=args.temperature, seed=list(range(L)))})
             # episode records: more than the robots can end (a collision takes >= 1 step)
             runner = NavRunner(CorridorEnv(L * R, plan=train_plan, params=train_params, seed=0), make_algorithm(name, S, A), hp,
                                lock_steps * args.checkpoints * R // 4 + R, disc, robots_per_learner=R)

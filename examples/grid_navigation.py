@@ -81,9 +81,9 @@ def algorithm(name: str, num_states: int):
 
 def hyperparameters(name: str, L: int, args) -> Hyperparameters:
     """``L`` learners, seeds ``0..L-1``; gamma 0.99 (paper), eta ``--eta``, epsilon ``--epsilon``, tau ``--tau``."""
-    extra = {} if name.startswith("q-") else config_hyperparameters(name)
-    return Hyperparameters.create(L, eta=args.eta, gamma=0.99, epsilon=args.epsilon, temperature=args.tau,
-                                  seed=list(range(L)), **extra)
+    extra = {} if name.startswith("q-") else config_hyperparameters(name)  # k, phases; --epsilon wins
+    return Hyperparameters.create(L, **{**extra, **dict(eta=args.eta, gamma=0.99, epsilon=args.epsilon,
+                                                        temperature=args.tau, seed=list(range(L)))})
 
 
 def make_runner(name, map_name, task, L, steps, args, disc, pair=None, env_seed=0):

@@ -79,7 +79,7 @@ def run_method(mdp, starts_p, method: str, etas, seeds: int, episodes: int, max_
     eta = torch.tensor(etas, dtype=torch.float64).repeat_interleave(seeds)
     extra = config_hyperparameters(method) if method in CONFIGURATIONS else {}
     hp = Hyperparameters.create(B, eta=eta, gamma=GAMMA, seed=torch.arange(B) + 1000 * seed, start_state=starts,
-                                **{"epsilon": epsilon, "temperature": 1.0, **extra})
+                                **{**extra, "epsilon": epsilon, "temperature": 1.0})
     learner = TabularLearner(mdp, make_method(method, mdp), hp, episodes, max_steps)
     v_star = value_iteration(mdp, GAMMA)[0][starts]
     curve, curve_values = [], []  # (mean episode, fraction within 10 %, mean value); per-learner values

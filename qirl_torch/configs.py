@@ -1,8 +1,8 @@
 """Named configurations of the tabular QiRL learner, each with its source.
 
 ``make_qirl(name)`` returns the algorithm object; the per-learner hyperparameters that a
-configuration needs (phases, k) are given by ``config_hyperparameters(name)``, to be merged into
-:meth:`Hyperparameters.create`/``grid``. The measured comparison behind the default is in
+configuration needs (phases, k; the default's exploration epsilon) are given by
+``config_hyperparameters(name)``, to be merged into :meth:`Hyperparameters.create`/``grid``. The measured comparison behind the default is in
 docs/results-robustness.md.
 
 | name | reinforcement | source |
@@ -73,6 +73,11 @@ CONFIGURATIONS = ("paper", "paper+cap", "matched", "matched+shrink", "matched-so
 #: until issue 12 (it never amplifies when every reward is negative).
 DEFAULT_CONFIGURATION = "judged-action"
 
+#: The default configuration's epsilon (its exploration floor; ``Hyperparameters``' own default is
+#: 0.1): with 0.3, "judged-action" meets issue 12's robustness target on the chain family, where
+#: with 0.1 it does not (docs/results-robustness.md, "epsilon"). Given explicitly, another epsilon wins.
+DEFAULT_EPSILON = {"judged-action": 0.3}
+
 
 def make_qirl(name: str = DEFAULT_CONFIGURATION, dtype: torch.dtype = torch.complex64) -> QiRL:
     """The algorithm object of a named configuration (see the module table)."""
@@ -101,8 +106,13 @@ def config_hyperparameters(name: str = DEFAULT_CONFIGURATION) -> dict:
     (The matched configurations choose their phases per update; phi1/phi2 are unused there.
     Their schedules read the per-learner ``hp.k`` as the coefficient of the evidence r + V(s').
     The judged configurations read ``hp.epsilon`` as their exploration floor and ignore k;
-    "judged-boltzmann" reads ``hp.temperature`` instead.)
+    "judged-boltzmann" reads ``hp.temperature`` instead. The default "judged-action" also fixes
+    ``epsilon`` (:data:`DEFAULT_EPSILON`); merge explicit values last, e.g.
+    ``Hyperparameters.create(B, **{**config_hyperparameters(name), "eta": 0.1})``.)
     """
     if name not in CONFIGURATIONS:
         raise ValueError(f"unknown QiRL configuration {name!r}; known: {CONFIGURATIONS}")
-    return dict(k=0.01, phi1=math.pi, phi2=math.pi)
+    out = dict(k=0.01, phi1=math.pi, phi2=math.pi)
+    if name in DEFAULT_EPSILON:
+        out["epsilon"] = DEFAULT_EPSILON[name]
+    return out

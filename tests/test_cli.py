@@ -64,6 +64,7 @@ def test_train_eval_plot_and_exact_resume(tmp_path):
     cfg = json.load(open(os.path.join(full, "config.json")))
     assert cfg["config"]["learners"] == 4 and cfg["config"]["config"] == "judged-action"
     assert cfg["config"]["hyperparameters"]["eta"] == [0.05, 0.05, 0.1, 0.1]
+    assert cfg["config"]["hyperparameters"]["epsilon"] == [0.3] * 4  # the default configuration's own epsilon
     assert "torch" in cfg["versions"] and cfg["command"]
     for f in ("config.json", "checkpoints/learner.pt", "metrics/summary.json", "figures/curves.png"):
         assert os.path.isfile(os.path.join(full, f)), f

@@ -27,6 +27,15 @@ def test_every_configuration_builds_and_runs():
         make_qirl("nope")
 
 
+def test_config_hyperparameters_fix_the_defaults_epsilon_and_explicit_values_win():
+    from qirl_torch.configs import DEFAULT_CONFIGURATION, DEFAULT_EPSILON
+
+    assert config_hyperparameters()["epsilon"] == DEFAULT_EPSILON[DEFAULT_CONFIGURATION] == 0.3
+    assert "epsilon" not in config_hyperparameters("judged")  # the others read Hyperparameters' default 0.1
+    hp = Hyperparameters.create(2, **{**config_hyperparameters(), "epsilon": 0.1})
+    assert hp.epsilon.tolist() == [0.1, 0.1]
+
+
 def test_matched_update_hits_the_target_probability():
     """One MatchedQiRL update of a row equals amplify_to with g + kappa (1 - g)."""
     algo = make_qirl("matched", dtype=torch.complex128)

@@ -34,8 +34,8 @@ def greedy_success(greedy: torch.Tensor, episodes: int, seed: int) -> torch.Tens
 
 def test_default_qirl_learns_the_near_room():
     L, R, steps = 4, 32, 900  # 4 learners, 32 robots each, 900 lockstep steps: 28 800 robot-steps per learner
-    hp = Hyperparameters.create(L, eta=0.1, gamma=0.99, epsilon=0.1, seed=list(range(L)),
-                                **config_hyperparameters("judged-action"))
+    hp = Hyperparameters.create(L, **{**config_hyperparameters("judged-action"),
+                                      **dict(eta=0.1, gamma=0.99, epsilon=0.1, seed=list(range(L)))})
     runner = NavRunner(CorridorEnv(L * R, plan=PLAN, seed=0), make_qirl("judged-action"), hp, 4000, DISC,
                        robots_per_learner=R)
     before = greedy_success(runner.greedy_actions(), 20, 1)

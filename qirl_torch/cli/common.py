@@ -86,7 +86,8 @@ HP_FLAGS = (
     ("--k", "k", float, "QiRL schedule coefficient of L = F(r, V), >= 0 (the paper's 0.01)"),
     ("--phi1", "phi1", float, "phase phi1 of Q, in [0, pi] (pi, pi: Grover's operator, the paper's)"),
     ("--phi2", "phi2", float, "phase phi2 of Q, in [0, pi]"),
-    ("--epsilon", "epsilon", float, "exploration rate of epsilon-greedy and judged configurations, in [0, 1]"),
+    ("--epsilon", "epsilon", float, "exploration rate of epsilon-greedy and judged configurations, in [0, 1]; "
+                                    "judged-action's own default is 0.3"),
     ("--temperature", "temperature", float, "Boltzmann temperature, > 0"),
 )
 
