@@ -161,4 +161,23 @@ def require_same_hparams(sd: dict, hp, what: str, owner: str) -> None:
             raise CheckpointError(f"{what} hyperparameter {key!r} differs from this {owner}'s")
 
 
-__all__ = ["CheckpointError", "read_checkpoint", "require", "require_same_hparams", "tensor_copies", "write_checkpoint"]
+def algorithm_fingerprint(algorithm) -> str | None:
+    """``repr(algorithm)``: the configuration and its options (e.g. ``JudgedQiRL(kappa=0.2,
+    target='action', ...)``), which the family ``name`` (``"qirl_judged"``) does not tell apart;
+    None where the repr is an object address (a user's class without a repr), which would differ
+    between processes."""
+    text = repr(algorithm)
+    return None if " at 0x" in text else text
+
+
+def require_same_algorithm(sd: dict, algorithm, what: str, owner: str) -> None:
+    """``sd["algorithm_repr"]`` (when the file and this algorithm both have one) equals this
+    algorithm's :func:`algorithm_fingerprint`, else :class:`CheckpointError`. Files written before
+    the entry existed carry only the family name, which the loaders check themselves."""
+    saved, mine = sd.get("algorithm_repr"), algorithm_fingerprint(algorithm)
+    if saved is not None and mine is not None and saved != mine:
+        raise CheckpointError(f"{what} is for {saved}, this {owner} runs {mine}")
+
+
+__all__ = ["CheckpointError", "algorithm_fingerprint", "read_checkpoint", "require", "require_same_algorithm",
+           "require_same_hparams", "tensor_copies", "write_checkpoint"]

@@ -37,8 +37,8 @@ from dataclasses import dataclass
 import torch
 
 from . import rng
-from .checkpoint_io import (CheckpointError, read_checkpoint, require, require_same_hparams, tensor_copies,
-                            write_checkpoint)
+from .checkpoint_io import (CheckpointError, algorithm_fingerprint, read_checkpoint, require, require_same_algorithm,
+                            require_same_hparams, tensor_copies, write_checkpoint)
 from .hyperparameters import Hyperparameters
 from .validation import MAX_COUNT, check_learner_state, check_tables, specs
 
@@ -239,7 +239,8 @@ class EnvRunner:
     def state_dict(self) -> dict:
         """Tables, records and the step counter. The env's state is not included: after
         :meth:`load_state_dict` the env is reset and the episodes in progress start afresh."""
-        return {"version": CHECKPOINT_VERSION, "algorithm": self.algorithm.name, "num_episodes": self.num_episodes,
+        return {"version": CHECKPOINT_VERSION, "algorithm": self.algorithm.name,
+                "algorithm_repr": algorithm_fingerprint(self.algorithm), "num_episodes": self.num_episodes,
                 "tables": dict(self.tables), "state": dict(self.state), "hparams": self.hp.state_dict()}
 
     def load_state_dict(self, sd: dict) -> None:
@@ -255,6 +256,7 @@ class EnvRunner:
         if require(sd, "algorithm", str, what) != self.algorithm.name or require(sd, "num_episodes", int, what) != self.num_episodes:
             raise CheckpointError(f"checkpoint is for {sd['algorithm']!r} with {sd['num_episodes']} episodes, this runner "
                                   f"runs {self.algorithm.name!r} with {self.num_episodes}")
+        require_same_algorithm(sd, self.algorithm, what, "runner")
         copies = {group: tensor_copies(sd, group, self.device, what) for group in ("tables", "state")}
         check_tables(copies["tables"], self._table_specs, self.action_mask, f"{what}.tables")
         terminal = torch.zeros(self.num_states, dtype=torch.bool, device=self.device)  # the env decides

@@ -36,8 +36,8 @@ from qirl_envs.tabular import validate_mdp
 
 from . import rng
 from .backends import native
-from .checkpoint_io import (CheckpointError, read_checkpoint, require, require_same_hparams, tensor_copies,
-                            write_checkpoint)
+from .checkpoint_io import (CheckpointError, algorithm_fingerprint, read_checkpoint, require, require_same_algorithm,
+                            require_same_hparams, tensor_copies, write_checkpoint)
 from .backends.fused import FusedStep, compile_available, supports
 from .backends.fused import BACKENDS as _BATCHED_BACKENDS
 from .hyperparameters import Hyperparameters
@@ -339,6 +339,7 @@ class TabularLearner:
     # -- checkpoints ---------------------------------------------------------------------------
     def state_dict(self) -> dict:
         return {"version": CHECKPOINT_VERSION, "algorithm": self.algorithm.name,
+                "algorithm_repr": algorithm_fingerprint(self.algorithm),
                 "num_episodes": self.num_episodes, "max_episode_steps": self.max_episode_steps,
                 "tables": dict(self.tables), "state": dict(self.state), "hparams": self.hp.state_dict()}
 
@@ -358,6 +359,7 @@ class TabularLearner:
                                   "(not a TabularLearner checkpoint?)")
         if require(sd, "algorithm", str, what) != self.algorithm.name:
             raise CheckpointError(f"checkpoint is for algorithm {sd['algorithm']!r}, this learner runs {self.algorithm.name!r}")
+        require_same_algorithm(sd, self.algorithm, what, "learner")
         for name, mine in (("num_episodes", self.num_episodes), ("max_episode_steps", self.max_episode_steps)):
             if require(sd, name, int, what) != mine:
                 raise CheckpointError(f"checkpoint has {name}={sd[name]}, this learner {mine}")

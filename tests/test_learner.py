@@ -192,3 +192,28 @@ def test_grid_takes_single_values_as_axes_of_length_one():
         Hyperparameters.grid(eta="0.05")
     with pytest.raises(ValueError, match="at least one value"):
         Hyperparameters.grid(eta=[])
+
+
+def test_checkpoint_of_another_configuration_of_the_same_family_is_refused(tmp_path):
+    """judged-action and judged-boltzmann share the family name "qirl_judged": the options tell them apart."""
+    from qirl_envs import TabularEnv
+    from qirl_torch.env_runner import EnvRunner
+
+    mdp = small_chain()
+    hp = Hyperparameters.create(2, seed=torch.arange(2), eta=0.2)
+    path = str(tmp_path / "ckpt.pt")
+    TabularLearner(mdp, make_qirl("judged-boltzmann"), hp, 5, 10).save_checkpoint(path)
+    with pytest.raises(CheckpointError, match=r"is for JudgedQiRL\(.*target='boltzmann'.*runs JudgedQiRL\(.*target='action'"):
+        TabularLearner(mdp, make_qirl("judged-action"), hp, 5, 10).load_checkpoint(path)
+    TabularLearner(mdp, make_qirl("judged-boltzmann"), hp, 5, 10).load_checkpoint(path)  # the same one loads
+    sd = torch.load(path, weights_only=True)
+    del sd["algorithm_repr"]  # a file from before the entry: the family name is checked as before
+    TabularLearner(mdp, make_qirl("judged-action"), hp, 5, 10).load_state_dict(sd)
+
+    def runner(name):
+        env = TabularEnv(mdp, 2, start_states=torch.zeros(2, dtype=torch.long), max_episode_steps=20, seed=0)
+        return EnvRunner(env, make_qirl(name), hp, 5, state_key="observation", action_mask=mdp.action_mask)
+
+    runner("judged-action-fast").save_checkpoint(path)
+    with pytest.raises(CheckpointError, match=r"kappa=0.5.*this runner runs JudgedQiRL\(kappa=0.2"):
+        runner("judged-action").load_checkpoint(path)
