@@ -90,8 +90,8 @@ def make_runner(name, map_name, task, L, steps, args, disc, pair=None, env_seed=
     """A NavRunner of ``L`` one-robot learners; ``pair`` = (start, goal) fixes every episode's cells
     (``GridParams.start``, ``.goal``). ``runner.core`` is the env's ``GridWorld`` (for rollouts)."""
     start, goal = pair if pair is not None else (None, None)
-    params = GridParams(task=task, max_steps=args.wander_limit if task == "wander" else args.nav_limit,
-                        start=start, goal=goal, last_move=task == "navigation" and args.last_move)
+    params = (GridParams(task="wander", max_steps=args.wander_limit, start=start) if task == "wander"
+              else nav_params(args, start=start, goal=goal))
     env = GridNavEnv(L, map_name, params=params, seed=env_seed)
     episodes = steps // 2 + 100 if task == "wander" else steps // 20 + 100
     return NavRunner(env, algorithm(name, disc.num_states), hyperparameters(name, L, args), episodes, disc)

@@ -46,7 +46,8 @@ from . import rng
 from .backends import nav as _nav
 from .backends import native
 from .baselines import QLearning, TDControl
-from .checkpoint_io import CheckpointError, read_checkpoint, require, require_same_hparams, tensor_copies, write_checkpoint
+from .checkpoint_io import (CheckpointError, algorithm_fingerprint, read_checkpoint, require, require_same_hparams,
+                            tensor_copies, write_checkpoint)
 from .env_runner import RunnerResult
 from .hyperparameters import Hyperparameters
 from .judged import JudgedQiRL
@@ -418,7 +419,8 @@ class NavRunner:
         digest = hashlib.sha1()
         for t in world:  # the maps / the floor plan
             digest.update(t.detach().cpu().contiguous().numpy().tobytes())
-        return {"algorithm": repr(self.algorithm), "env": type(self.core).__name__, "params": repr(self.core.params),
+        return {"algorithm": algorithm_fingerprint(self.algorithm), "env": type(self.core).__name__,
+                "params": repr(self.core.params),
                 "world": digest.hexdigest(),
                 "discretizer": disc, "batch_size": self.batch_size, "robots_per_learner": self.robots_per_learner,
                 "num_states": self.num_states, "num_actions": self.num_actions, "num_episodes": self.num_episodes}
