@@ -34,15 +34,19 @@ def test_discrete_state_spec():
 
 
 def test_qirl_learns_to_reach_the_goal():
-    env = make_minigrid_env("MiniGrid-Empty-8x8-v0", seed=0)
+    # The 5x5 room keeps the test within seconds (GymEnv steps one env at a time).
+    env = make_minigrid_env("MiniGrid-Empty-5x5-v0", seed=0)
     hp = Hyperparameters.create(1, eta=0.1, gamma=0.99, seed=[0])
-    res = EnvRunner(env, make_qirl("matched"), hp, 40, state_key="observation").run()
+    res = EnvRunner(env, make_qirl("matched"), hp, 20, state_key="observation").run()
     steps = res.steps[0].to(torch.float64)
     assert int(res.success[0, -10:].sum()) >= 7, res.success
     assert float(steps[-10:].mean()) < float(steps[:10].mean()), steps.tolist()
-    # The learned most probable action reaches the goal; a shortest path takes 11 steps, a uniformly
-    # random policy needs about 150 on average.
+    # The learned most probable action reaches the goal; a shortest path takes 5 steps (forward,
+    # forward, turn, forward, forward); the untrained table's most probable action (ties: the first,
+    # turn left) never gets there.
     greedy = make_qirl("matched").greedy_actions(res.tables)[0]
     n = greedy_episode_length(env, greedy)
     print("greedy episode length", n, "steps per episode", steps.tolist())
-    assert n <= 30
+    assert n <= 8
+    untrained = make_qirl("matched").greedy_actions(make_qirl("matched").init_tables(torch.ones(5 * 5 * 4, 3, dtype=torch.bool), 1))[0]
+    assert greedy_episode_length(env, untrained) == 100

@@ -12,6 +12,7 @@ from qirl_envs import DiscretizeObservation, GridNavEnv, RangeDiscretizer
 from qirl_torch import Hyperparameters, QLearning, rng
 from qirl_torch.configs import make_qirl
 from qirl_torch.env_runner import EnvRunner
+from qirl_torch.nav_runner import NavRunner
 
 DISC = RangeDiscretizer(16, edges=(10.0,))  # 2^8 = 256 states
 
@@ -124,12 +125,13 @@ def test_qirl_learns_obstacle_avoidance_on_sparse_map():
     see docs/envs.md "Learning results". 32 learners (seeds 0..31) on the sparse map, wander task
     (time limit 300), 256-state discretiser, 3000 lockstep steps. Per learner: mean steps of its
     first 5 episodes vs its last 5 completed ones; the paired differences must be positive with a
-    t statistic above 4, and the mean must rise by 30 %.
+    t statistic above 4, and the mean must rise by 30 %. It runs on the fast path (NavRunner, the C
+    kernel), which tests/test_fast_env_path.py checks step by step against this EnvRunner.
     """
     B, T = 32, 3000
     hp = Hyperparameters.create(B, eta=0.1, gamma=0.99, seed=list(range(B)))
-    runner = EnvRunner(GridNavEnv(B, task="wander", max_steps=300, seed=0), make_qirl("matched+shrink"), hp, 1000,
-                       discretizer=DISC)
+    runner = NavRunner(GridNavEnv(B, task="wander", max_steps=300, seed=0), make_qirl("matched+shrink"), hp, 1000,
+                       DISC)
     res = runner.run(max_steps=T)
     done = res.episodes_done
     assert int(done.min()) >= 10, f"every learner needs >= 10 episodes in {T} steps, got {done.tolist()}"
