@@ -116,3 +116,21 @@ def config_hyperparameters(name: str = DEFAULT_CONFIGURATION) -> dict:
     if name in DEFAULT_EPSILON:
         out["epsilon"] = DEFAULT_EPSILON[name]
     return out
+
+
+def configuration_of(algorithm) -> str | None:
+    """The configuration name whose :func:`make_qirl` builds ``algorithm`` (same class and options,
+    compared by repr, at the algorithm's dtype), or None for anything else (baselines, own classes)."""
+    text = repr(algorithm)
+    if " at 0x" in text or not isinstance(algorithm, QiRL):
+        return None
+    dtype = getattr(algorithm, "dtype", torch.complex64)
+    return next((name for name in CONFIGURATIONS if repr(make_qirl(name, dtype=dtype)) == text), None)
+
+
+def default_exploration(algorithm) -> dict:
+    """``{"epsilon": ...}`` where ``algorithm`` is a configuration with its own epsilon
+    (:data:`DEFAULT_EPSILON`), else ``{}``: what modules built without hyperparameters pass to
+    ``Hyperparameters.create``, so the default configuration explores as it was measured."""
+    name = configuration_of(algorithm)
+    return {"epsilon": DEFAULT_EPSILON[name]} if name in DEFAULT_EPSILON else {}

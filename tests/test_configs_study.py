@@ -36,6 +36,27 @@ def test_config_hyperparameters_fix_the_defaults_epsilon_and_explicit_values_win
     assert hp.epsilon.tolist() == [0.1, 0.1]
 
 
+def test_configuration_of_names_every_configuration_and_modules_default_to_its_epsilon():
+    from qirl_torch import QLearning
+    from qirl_torch.configs import configuration_of, default_exploration
+    from qirl_torch.judged import JudgedQiRL
+    from qirl_torch.torchrl import LearnerTables, TabularPolicy, TabularUpdate
+
+    for name in CONFIGURATIONS:
+        for dtype in (torch.complex64, torch.complex128):
+            assert configuration_of(make_qirl(name, dtype=dtype)) == name
+    mask = torch.ones(4, 3, dtype=torch.bool)
+    assert configuration_of(QLearning(mask)) is None
+    assert configuration_of(JudgedQiRL(kappa=0.3, target="action")) is None  # not a named configuration
+    assert default_exploration(make_qirl("judged-action")) == {"epsilon": 0.3}
+    assert default_exploration(make_qirl("matched")) == {}
+    # modules built without hyperparameters explore as the configuration was measured
+    for alg, eps in ((make_qirl(), 0.3), (make_qirl("matched"), 0.1), (QLearning(mask), 0.1)):
+        tables = LearnerTables(alg, mask, num_learners=2)
+        assert TabularPolicy(tables).hparams.epsilon.tolist() == [eps, eps], alg
+        assert TabularUpdate(tables).hparams.epsilon.tolist() == [eps, eps], alg
+
+
 def test_matched_update_hits_the_target_probability():
     """One MatchedQiRL update of a row equals amplify_to with g + kappa (1 - g)."""
     algo = make_qirl("matched", dtype=torch.complex128)

@@ -41,6 +41,7 @@ from tensordict.nn import TensorDictModuleBase
 from tensordict.nn.probabilistic import InteractionType, interaction_type
 
 from .. import rng
+from ..configs import default_exploration
 from ..hyperparameters import Hyperparameters
 from .tables import LearnerTables, core_view, decode_observation, encoding_from_spec
 
@@ -73,7 +74,8 @@ class TabularPolicy(TensorDictModuleBase):
     Args:
         tables: the :class:`LearnerTables` (shared with the update module), read in place.
         hparams: :class:`Hyperparameters` of batch ``L`` (the learners; 1 for a shared table). Gives
-            the seeds and the baselines' epsilon / temperature / gamma. Default: all defaults.
+            the seeds and the baselines' epsilon / temperature / gamma. Default: all defaults, with the
+            configuration's own epsilon (0.3 for the default "judged-action", ``configs.DEFAULT_EPSILON``).
         spec: the env's action spec (``env.action_spec``); decides index vs one-hot actions and
             must have the table's action count. ``None``: index actions.
         observation_spec: the spec of the observation (``env.observation_spec["observation"]``);
@@ -97,7 +99,9 @@ class TabularPolicy(TensorDictModuleBase):
         self.tables = tables
         self.algorithm = tables.algorithm
         L = tables.num_learners
-        hparams = Hyperparameters.create(L, device=tables.action_mask.device) if hparams is None else hparams
+        if hparams is None:  # the defaults, with the configuration's own epsilon (configs.DEFAULT_EPSILON)
+            hparams = Hyperparameters.create(L, device=tables.action_mask.device,
+                                             **default_exploration(tables.algorithm))
         if not isinstance(hparams, Hyperparameters):
             raise TypeError(f"hparams must be Hyperparameters, got {type(hparams).__name__}")
         if hparams.batch_size != L:

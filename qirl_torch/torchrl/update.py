@@ -38,6 +38,7 @@ from tensordict import NestedKey, TensorDict, TensorDictBase
 from torchrl.objectives import LossModule
 from torchrl.objectives.utils import ValueEstimators
 
+from ..configs import default_exploration
 from ..hyperparameters import Hyperparameters
 from ..amplitudes import probabilities
 from .tables import LearnerTables, core_view, decode_observation
@@ -56,7 +57,8 @@ class TabularUpdate(LossModule):
 
     Args:
         tables: the :class:`LearnerTables` the policy reads.
-        hparams: :class:`Hyperparameters` of batch ``L`` (eta, gamma, k, phi1, phi2, ...).
+        hparams: :class:`Hyperparameters` of batch ``L`` (eta, gamma, k, phi1, phi2, ...). Default: all
+            defaults, with the configuration's own epsilon (``configs.DEFAULT_EPSILON``).
         observation_encoding: ``"index"`` or ``"one_hot"`` (as the policy's).
         compute_advantage: run the value estimator (TD0 by default) on the batch before the update.
         backend: ``"readable"`` (one ``algorithm.update`` call per transition on a shared table) or
@@ -97,7 +99,9 @@ class TabularUpdate(LossModule):
         if not isinstance(tables, LearnerTables):
             raise TypeError(f"tables must be a LearnerTables, got {type(tables).__name__}")
         L = tables.num_learners
-        hparams = Hyperparameters.create(L, device=tables.action_mask.device) if hparams is None else hparams
+        if hparams is None:  # the defaults, with the configuration's own epsilon (configs.DEFAULT_EPSILON)
+            hparams = Hyperparameters.create(L, device=tables.action_mask.device,
+                                             **default_exploration(tables.algorithm))
         if not isinstance(hparams, Hyperparameters):
             raise TypeError(f"hparams must be Hyperparameters, got {type(hparams).__name__}")
         if hparams.batch_size != L:
