@@ -172,3 +172,33 @@ def test_native_kernel_matches_the_readable_path(name, make_mdp):
     for key in ("steps", "returns", "success", "episodes_done"):
         assert torch.equal(getattr(a, key), getattr(b, key)), key
     assert_tables_close(b.tables, a.tables, atol=1e-6, prob_atol=1e-4)
+
+
+def test_the_no_lag_oracle_of_examples_judged_lag_measures_epsilon_greedy_q():
+    """The diagnostic of examples/judged_lag.py: after each update the visited row's probabilities
+    are Q's epsilon-greedy policy there, and its Q table is Q-learning's on the same transitions."""
+    import os
+    import sys
+
+    sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "examples"))
+    from judged_lag import NoLagOracle
+    from qirl_torch.baselines import selection_probabilities
+
+    mdp = small_chain()
+    hp = Hyperparameters.create(4, eta=0.3, epsilon=[0.1, 0.2, 0.3, 0.5], seed=range(4))
+    oracle, ql = NoLagOracle(1.0, target="action"), QLearning(mdp.action_mask)
+    t_o, t_q = oracle.init_tables(mdp.action_mask, 4), ql.init_tables(mdp.action_mask, 4)
+    gen = torch.Generator().manual_seed(0)
+    S, A = mdp.action_mask.shape
+    for _ in range(200):
+        obs = torch.randint(0, S - 1, (4,), generator=gen)
+        action = torch.multinomial(mdp.action_mask[obs].double(), 1, generator=gen).squeeze(-1)
+        nxt = torch.randint(0, S, (4,), generator=gen)
+        reward = torch.randn(4, generator=gen)
+        done = nxt == S - 1
+        oracle.update(t_o, hp, obs, action, reward, nxt, done)
+        ql.update(t_q, hp, obs, action, reward, nxt, done)
+        rows = torch.arange(4)
+        want = selection_probabilities(t_o["q"][rows, obs], mdp.action_mask[obs], "epsilon_greedy", hp)
+        torch.testing.assert_close(probabilities(t_o["amplitudes"][rows, obs]).double(), want, atol=1e-6, rtol=0)
+    torch.testing.assert_close(t_o["q"], t_q["q"])
