@@ -13,7 +13,7 @@ robustness study finds the gap (docs/results-robustness.md), all 12 learning rat
   measurement *is* epsilon-greedy selection on Q -- Q-learning written as amplitudes;
 * Q-learning epsilon-greedy.
 
-    python examples/judged_lag.py                 # random-5 and random-17, 50 seeds, about 12 min on 2 cores
+    python examples/judged_lag.py                 # random-5 and random-17, 50 seeds, about 10 min on one core
     python examples/judged_lag.py --seeds 8 --graphs 17 --episodes 500    # a minute
 
 Writes results.json under --out (default outputs/judged_lag) and says so.
