@@ -14,7 +14,7 @@ robustness study finds the gap (docs/results-robustness.md), all 12 learning rat
 * Q-learning epsilon-greedy.
 
     python examples/judged_lag.py                 # random-5 and random-17, 50 seeds, about 10 min on one core
-    python examples/judged_lag.py --seeds 8 --graphs 17 --episodes 500    # a minute
+    python examples/judged_lag.py --quick         # random-17, 8 seeds, 500 episodes: about a minute
 
 Writes results.json under --out (default outputs/judged_lag) and says so.
 """
@@ -76,7 +76,10 @@ def main(argv=None) -> str:
     p.add_argument("--episodes", type=int, default=2000)
     p.add_argument("--epsilon", type=float, default=0.3, help="for every method (default 0.3, the default's)")
     p.add_argument("--out", default="outputs/judged_lag")
+    p.add_argument("--quick", action="store_true", help="smoke run: random-17, 8 seeds, 500 episodes")
     args = p.parse_args(argv)
+    if args.quick:
+        args.graphs, args.seeds, args.episodes = "17", 8, 500
     torch.set_num_threads(1)
     etas = [round(0.01 * i, 2) for i in range(1, 13)]
     hp = Hyperparameters.grid(eta=etas, start_state=list(MARKOV58_STARTS), seed=range(args.seeds), gamma=[0.99],
