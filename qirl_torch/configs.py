@@ -25,6 +25,7 @@ import math
 
 import torch
 
+from .checkpoint_io import algorithm_fingerprint
 from .phase_matching import SignedTargetSchedule, TargetProbabilitySchedule, _match_to, _amplify_set_to, DEFAULT_MAX_ITERATIONS
 from .qirl import QiRL
 from .schedules import GroverCap, PaperSchedule
@@ -121,8 +122,8 @@ def config_hyperparameters(name: str = DEFAULT_CONFIGURATION) -> dict:
 def configuration_of(algorithm) -> str | None:
     """The configuration name whose :func:`make_qirl` builds ``algorithm`` (same class and options,
     compared by repr, at the algorithm's dtype), or None for anything else (baselines, own classes)."""
-    text = repr(algorithm)
-    if " at 0x" in text or not isinstance(algorithm, QiRL):
+    text = algorithm_fingerprint(algorithm)
+    if text is None or not isinstance(algorithm, QiRL):
         return None
     dtype = getattr(algorithm, "dtype", torch.complex64)
     return next((name for name in CONFIGURATIONS if repr(make_qirl(name, dtype=dtype)) == text), None)

@@ -48,5 +48,6 @@ def test_qirl_learns_to_reach_the_goal():
     n = greedy_episode_length(env, greedy)
     print("greedy episode length", n, "steps per episode", steps.tolist())
     assert n <= 8
-    untrained = make_qirl("matched").greedy_actions(make_qirl("matched").init_tables(torch.ones(5 * 5 * 4, 3, dtype=torch.bool), 1))[0]
+    mask = torch.ones(res.tables["amplitudes"].shape[1:], dtype=torch.bool)
+    untrained = make_qirl("matched").greedy_actions(make_qirl("matched").init_tables(mask, 1))[0]
     assert greedy_episode_length(env, untrained) == 100

@@ -41,9 +41,8 @@ from tensordict.nn import TensorDictModuleBase
 from tensordict.nn.probabilistic import InteractionType, interaction_type
 
 from .. import rng
-from ..configs import default_exploration
 from ..hyperparameters import Hyperparameters
-from .tables import LearnerTables, core_view, decode_observation, encoding_from_spec
+from .tables import LearnerTables, core_view, decode_observation, encoding_from_spec, module_hparams
 
 _STREAMS = (rng.STREAM_ACTION, rng.STREAM_EXPLORE, rng.STREAM_EXPLORE_ACTION)
 _TORCH_DEFAULT_SEED = 67280421310721
@@ -98,14 +97,7 @@ class TabularPolicy(TensorDictModuleBase):
             raise TypeError(f"tables must be a LearnerTables, got {type(tables).__name__}")
         self.tables = tables
         self.algorithm = tables.algorithm
-        L = tables.num_learners
-        if hparams is None:  # the defaults, with the configuration's own epsilon (configs.DEFAULT_EPSILON)
-            hparams = Hyperparameters.create(L, device=tables.action_mask.device,
-                                             **default_exploration(tables.algorithm))
-        if not isinstance(hparams, Hyperparameters):
-            raise TypeError(f"hparams must be Hyperparameters, got {type(hparams).__name__}")
-        if hparams.batch_size != L:
-            raise ValueError(f"hparams has {hparams.batch_size} learners but the tables have {L}")
+        hparams = module_hparams(tables, hparams)
         self.hparams = hparams
         from torchrl.data import Composite
 

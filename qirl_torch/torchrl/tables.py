@@ -306,6 +306,23 @@ class LearnerTables(nn.Module):
         return f"algorithm={self.algorithm!r}, per_learner={self.per_learner}"
 
 
+def module_hparams(tables: LearnerTables, hparams):
+    """The policy's and the update's ``Hyperparameters`` of batch ``L = tables.num_learners``:
+    ``hparams`` checked, or when None the defaults with the configuration's own epsilon
+    (``configs.DEFAULT_EPSILON``: 0.3 for the default "judged-action")."""
+    from ..configs import default_exploration
+    from ..hyperparameters import Hyperparameters
+
+    L = tables.num_learners
+    if hparams is None:
+        hparams = Hyperparameters.create(L, device=tables.action_mask.device, **default_exploration(tables.algorithm))
+    if not isinstance(hparams, Hyperparameters):
+        raise TypeError(f"hparams must be Hyperparameters, got {type(hparams).__name__}")
+    if hparams.batch_size != L:
+        raise ValueError(f"hparams has {hparams.batch_size} learners but the tables have {L}")
+    return hparams
+
+
 def core_view(tables: LearnerTables, hparams, state: torch.Tensor):
     """What the core's ``act``/``action_probabilities`` need for a batch of states (read only).
 
@@ -330,4 +347,4 @@ def core_view(tables: LearnerTables, hparams, state: torch.Tensor):
 
 
 __all__ = ["AmplitudeTable", "ActionValueTable", "LearnerTables", "ValueTable", "core_view", "decode_observation",
-           "encoding_from_spec"]
+           "encoding_from_spec", "module_hparams"]

@@ -38,10 +38,9 @@ from tensordict import NestedKey, TensorDict, TensorDictBase
 from torchrl.objectives import LossModule
 from torchrl.objectives.utils import ValueEstimators
 
-from ..configs import default_exploration
 from ..hyperparameters import Hyperparameters
 from ..amplitudes import probabilities
-from .tables import LearnerTables, core_view, decode_observation
+from .tables import LearnerTables, core_view, decode_observation, module_hparams
 from .value import td0_estimator
 
 
@@ -98,14 +97,7 @@ class TabularUpdate(LossModule):
         super().__init__()
         if not isinstance(tables, LearnerTables):
             raise TypeError(f"tables must be a LearnerTables, got {type(tables).__name__}")
-        L = tables.num_learners
-        if hparams is None:  # the defaults, with the configuration's own epsilon (configs.DEFAULT_EPSILON)
-            hparams = Hyperparameters.create(L, device=tables.action_mask.device,
-                                             **default_exploration(tables.algorithm))
-        if not isinstance(hparams, Hyperparameters):
-            raise TypeError(f"hparams must be Hyperparameters, got {type(hparams).__name__}")
-        if hparams.batch_size != L:
-            raise ValueError(f"hparams has {hparams.batch_size} learners but the tables have {L}")
+        hparams = module_hparams(tables, hparams)
         if observation_encoding not in ("index", "one_hot"):
             raise ValueError(f"observation_encoding must be 'index' or 'one_hot', got {observation_encoding!r}")
         if backend not in ("readable", "native"):
