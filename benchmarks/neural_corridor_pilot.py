@@ -60,10 +60,13 @@ TASKS = ("corridor", "corridor-room3", "corridor-room3-es", "grid-sparse", "grid
 
 
 def run(method: str, seed: int, frames: int, task: str = "corridor", reward_scale: float = 1.0,
-        entropy: float | None = None) -> dict:
+        entropy: float | None = None, eval_every: int = 0) -> dict:
     """One training run and its evaluation. ``reward_scale`` multiplies the training rewards
     (TorchRL's ``RewardScaling``; the evaluation envs are unscaled), ``entropy`` overrides the
-    PPO methods' entropy coefficient."""
+    PPO methods' entropy coefficient. ``eval_every`` > 0: also the greedy success of the same 32
+    evaluation robots each time the frames pass a multiple of it (the learning curve, ``curve``:
+    ``[frames, success, collision]`` rows). A greedy evaluation draws no random numbers and uses
+    its own env, so the training run is the same with or without it."""
     import neural_comparison as nc
     import qirl_torch.neural as qn
     from tensordict.nn import TensorDictModule
@@ -93,11 +96,23 @@ def run(method: str, seed: int, frames: int, task: str = "corridor", reward_scal
         loss = ClipPPOLoss(actor, critic, entropy_coeff=s["ent"], normalize_advantage=True)
     loss.make_value_estimator(gamma=0.99, lmbda=0.95)
     opt = torch.optim.Adam(loss.parameters(), lr=s["lr"], eps=1e-5)
+    from tensordict.nn import InteractionType
+
+    curve, eval_s, done = [], 0.0, [0]
+
+    def checkpoint(step, batch, losses):
+        nonlocal eval_s
+        done[0] += batch.numel()
+        if eval_every > 0 and done[0] // eval_every > (done[0] - batch.numel()) // eval_every:
+            t = time.time()
+            ev = qn.evaluate_policy(make_task(task, 32, 10_000 + seed), actor)
+            curve.append([done[0], float(ev["success"].float().mean()), float(ev["collision"].float().mean())])
+            eval_s += time.time() - t
+
     t0 = time.time()
     qn.train_on_policy(env, actor, loss, opt, total_frames=frames, frames_per_batch=2048,
-                       generator=torch.Generator().manual_seed(seed))
-    train_s = time.time() - t0
-    from tensordict.nn import InteractionType
+                       generator=torch.Generator().manual_seed(seed), callback=checkpoint)
+    train_s = time.time() - t0 - eval_s
 
     ev = qn.evaluate_policy(make_task(task, 32, 10_000 + seed), actor)
     ev_s = qn.evaluate_policy(make_task(task, 32, 20_000 + seed), actor, mode=InteractionType.RANDOM)
@@ -105,7 +120,8 @@ def run(method: str, seed: int, frames: int, task: str = "corridor", reward_scal
             "train_s": train_s,
             "success": float(ev["success"].float().mean()), "collision": float(ev["collision"].float().mean()),
             "sampled_success": float(ev_s["success"].float().mean()),
-            "sampled_collision": float(ev_s["collision"].float().mean())}
+            "sampled_collision": float(ev_s["collision"].float().mean()),
+            **({"curve": curve, "eval_s": eval_s} if eval_every > 0 else {})}
 
 
 def main(argv=None) -> None:
@@ -117,12 +133,14 @@ def main(argv=None) -> None:
     p.add_argument("--out", default="outputs/corridor_pilot.jsonl", help="JSON-lines file (appended)")
     p.add_argument("--reward-scale", type=float, default=1.0, help="training rewards x this (default 1; e.g. 0.01)")
     p.add_argument("--entropy", type=float, default=None, help="entropy coefficient of ppo / amp-ppo (default: theirs)")
+    p.add_argument("--eval-every", type=int, default=0,
+                   help="greedy evaluation every this many frames, the learning curve (default 0: only at the end)")
     a = p.parse_args(argv)
     torch.set_num_threads(1)
     os.makedirs(os.path.dirname(a.out) or ".", exist_ok=True)
     for seed in [int(x) for x in a.seeds.split(",")]:
         for m in a.methods.split(","):
-            res = run(m, seed, a.frames, a.task, a.reward_scale, a.entropy)
+            res = run(m, seed, a.frames, a.task, a.reward_scale, a.entropy, a.eval_every)
             with open(a.out, "a") as f:
                 f.write(json.dumps(res) + "\n")
             print(json.dumps(res), flush=True)
