@@ -59,6 +59,16 @@ class GridParams:
     goal: tuple[int, int] | None = None  # a fixed goal cell (x, y), navigation only; None: sampled
     last_move: bool = False  # the previous move (0..7, -1 after a reset) as a last observation column
 
+    @property
+    def obs_dim(self) -> int:
+        """Observation columns: the ranges, the goal's cos b, sin b, distance (navigation), the last move."""
+        return self.num_sensors + (3 if self.task == "navigation" else 0) + int(self.last_move)
+
+    @property
+    def move_column(self) -> int | None:
+        """Column of the previous move in the observation (None without ``last_move``)."""
+        return self.obs_dim - 1 if self.last_move else None
+
     def __post_init__(self):
         for name in ("start", "goal"):
             v = getattr(self, name)
@@ -177,14 +187,14 @@ class GridWorld:
         self.paths = path_offsets(self.moves).to(self.device)  # [8, n, 2]
         self.num_actions = 8
         self.goal_dim = 3 if params.task == "navigation" else 0
-        self.obs_dim = params.num_sensors + self.goal_dim + int(params.last_move)
+        self.obs_dim = params.obs_dim
         diag = math.hypot(self.width, self.height)
         hi = [params.max_range] * params.num_sensors + ([1.0, 1.0, diag] if self.goal_dim else [])
         lo = [0.0] * params.num_sensors + ([-1.0, -1.0, 0.0] if self.goal_dim else [])
         if params.last_move:
             lo, hi = lo + [-1.0], hi + [float(self.num_actions - 1)]
         #: column of the previous move in the observation (None without ``params.last_move``)
-        self.move_column = self.obs_dim - 1 if params.last_move else None
+        self.move_column = params.move_column
         self.obs_low = torch.tensor(lo, dtype=torch.float32, device=self.device)
         self.obs_high = torch.tensor(hi, dtype=torch.float32, device=self.device)
 

@@ -106,9 +106,9 @@ def state_tag(args) -> str:
 
 def navigation_discretizer(args) -> RangeDiscretizer:
     """8 sectors x blocked/free (edge 10 cells) x ``--bearings`` goal-bearing sectors (default 8), x
-    ``--distance-edges`` bins, x 9 previous-move bins with ``--last-move`` (the observation's column 19)."""
+    ``--distance-edges`` bins, x 9 previous-move bins with ``--last-move`` (the observation's last column)."""
     return RangeDiscretizer(16, edges=(10.0,), bearing_sectors=args.bearings, distance_edges=args.distance_edges or None,
-                            move_column=19 if args.last_move else None)
+                            move_column=nav_params(args).move_column)
 
 
 def nav_params(args, **kwargs) -> GridParams:

@@ -415,13 +415,14 @@ class NavRunner:
                 f"bearing_columns={list(d.bearing_columns)} distance_edges="
                 f"{None if d.distance_edges is None else d.distance_edges.tolist()} distance_column={d.distance_column} "
                 f"move_column={d.move_column} num_moves={d.num_moves}")
-        world = (self.core.grids,) if self.grid else (self.core.segments, self.core.target_rect)
-        digest = hashlib.sha1()
-        for t in world:  # the maps / the floor plan
-            digest.update(t.detach().cpu().contiguous().numpy().tobytes())
+        if getattr(self, "_world_digest", None) is None:  # the maps / the floor plan: fixed, hashed once
+            digest = hashlib.sha1()
+            for t in (self.core.grids,) if self.grid else (self.core.segments, self.core.target_rect):
+                digest.update(t.detach().cpu().contiguous().numpy().tobytes())
+            self._world_digest = digest.hexdigest()
         return {"algorithm": algorithm_fingerprint(self.algorithm), "env": type(self.core).__name__,
                 "params": repr(self.core.params),
-                "world": digest.hexdigest(),
+                "world": self._world_digest,
                 "discretizer": disc, "batch_size": self.batch_size, "robots_per_learner": self.robots_per_learner,
                 "num_states": self.num_states, "num_actions": self.num_actions, "num_episodes": self.num_episodes}
 

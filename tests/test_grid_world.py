@@ -333,6 +333,9 @@ def test_last_move_in_the_observation():
     assert obs2[:, 19].tolist() == [0.0, -1.0, 5.0, -1.0] and torch.equal(obs2, w.observe(again))
     wander = GridWorld("sparse", GridParams(task="wander", last_move=True))
     assert wander.obs_dim == 17 and wander.move_column == 16
+    for params in (GridParams(), GridParams(last_move=True), GridParams(task="wander", last_move=True)):
+        world = GridWorld("sparse", params)  # the parameters know the layout before a world is built
+        assert params.obs_dim == world.observe(world.reset(2, g)[0]).shape[-1] and params.move_column == world.move_column
     with pytest.raises(ValueError, match="last_move must be a bool, got 1"):
         GridParams(last_move=1)
 
