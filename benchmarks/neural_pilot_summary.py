@@ -1,0 +1,104 @@
+"""Tables and learning curves of benchmarks/neural_corridor_pilot.py's JSON-lines results.
+
+Per (task, frames, method): the greedy success of each seed, its mean and IQM with 95 % bootstrap
+CIs over seeds, the seeds at >= ``--target``, the sampled success, the greedy collisions and the
+training seconds. Where the runs have a ``curve`` (``--eval-every``): the first checkpoint at which
+each seed's greedy success reaches the target, and a plot of the mean greedy success over seeds
+(bootstrap band) against frames, one line per method.
+
+    python benchmarks/neural_pilot_summary.py docs/results/neural_corridor_room3_es_scaled_2e6.jsonl \
+        outputs/npilot2/room3_2e6_ppo.jsonl --plot outputs/npilot2/room3_2e6_curves.png
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from collections import defaultdict
+
+import numpy as np
+
+from qirl_torch.evaluation import iqm_ci, mean_ci
+
+
+def load(paths: list[str]) -> dict:
+    """``{(task, frames, method, setting): [row, ...]}`` sorted by seed (``setting``: the method's
+    hyperparameters and the reward scale, as text); a seed seen twice keeps its last row."""
+    groups = defaultdict(dict)
+    for path in paths:
+        with open(path) as f:
+            for line in f:
+                if line.strip():
+                    row = json.loads(line)
+                    setting = ", ".join(f"{k} {v:g}" for k, v in sorted(row.get("setting", {}).items()))
+                    setting += f", reward x{row.get('reward_scale', 1.0):g}"
+                    groups[(row["task"], row["frames"], row["method"], setting)][row["seed"]] = row
+    return {key: [rows[s] for s in sorted(rows)] for key, rows in sorted(groups.items())}
+
+
+def first_at(curve: list, target: float) -> int | None:
+    """Frames of the first checkpoint whose greedy success is >= ``target`` (None: never)."""
+    return next((frames for frames, success, _ in curve if success >= target), None)
+
+
+def table(groups: dict, target: float) -> str:
+    head = ("| task | frames | method (setting) | seeds | greedy success per seed | mean [95 % CI] | IQM [95 % CI] | "
+            f"seeds >= {target} | first checkpoint >= {target}, per seed | sampled success | greedy collisions | training s |")
+    lines = [head, "|" + "---|" * head.count(" | ") + "---|"]
+    for (task, frames, method, setting), rows in groups.items():
+        g = np.array([r["success"] for r in rows])
+        m, iq = mean_ci(g), iqm_ci(g)
+        curves = [r.get("curve") for r in rows]
+        first = ", ".join("-" if c is None else (f"{f:.1e}" if (f := first_at(c, target)) else "never")
+                          for c in curves) if any(c is not None for c in curves) else "-"
+        t = [r["train_s"] for r in rows]
+        lines.append(f"| {task} | {frames:.0e} | {method} ({setting}) | {','.join(str(r['seed']) for r in rows)} | "
+                     f"{', '.join(f'{x:.2f}' for x in g)} | {m[0]:.2f} [{m[1]:.2f}, {m[2]:.2f}] | "
+                     f"{iq[0]:.2f} [{iq[1]:.2f}, {iq[2]:.2f}] | {int((g >= target).sum())}/{len(g)} | {first} | "
+                     f"{np.mean([r['sampled_success'] for r in rows]):.2f} | {np.mean([r['collision'] for r in rows]):.2f} | "
+                     f"{min(t):.0f}-{max(t):.0f} |")
+    return "\n".join(lines)
+
+
+def plot(groups: dict, path: str, target: float) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for (task, frames, method, setting), rows in groups.items():
+        curves = [r["curve"] for r in rows if r.get("curve")]
+        if not curves:
+            continue
+        n = min(len(c) for c in curves)
+        x = np.array([c[i][0] for c in curves[:1] for i in range(n)])
+        y = np.array([[c[i][1] for i in range(n)] for c in curves])  # [seeds, checkpoints]
+        band = np.array([mean_ci(y[:, i])[1:] for i in range(n)])
+        line, = ax.plot(x, y.mean(0), label=f"{method} ({setting}; {len(curves)} seeds)")
+        ax.fill_between(x, band[:, 0], band[:, 1], color=line.get_color(), alpha=0.2)
+    ax.axhline(target, color="grey", ls=":", lw=1)
+    ax.set_xlabel("training frames")
+    ax.set_ylabel("greedy success from the start")
+    ax.set_ylim(-0.02, 1.02)
+    ax.legend(loc="upper left")
+    ax.set_title("mean over seeds, 95 % bootstrap band")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    print(f"wrote {path}")
+
+
+def main(argv=None) -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("files", nargs="+", help="JSON-lines files of neural_corridor_pilot.py")
+    p.add_argument("--target", type=float, default=0.9, help="greedy success target (default 0.9)")
+    p.add_argument("--plot", default=None, help="PNG of the learning curves (runs with --eval-every only)")
+    a = p.parse_args(argv)
+    groups = load(a.files)
+    print(table(groups, a.target))
+    if a.plot:
+        plot(groups, a.plot, a.target)
+
+
+if __name__ == "__main__":
+    main()
