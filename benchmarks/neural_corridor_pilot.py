@@ -8,7 +8,8 @@ exploring starts in training (x uniform in 1-14 m, any heading, as examples/corr
 cos b, sin b and distance).
 
 Methods: qirl (AmplificationLoss lr 2e-3, k 2), amp-ppo (ClipPPOLoss on the amplitude actor, lr 5e-4,
-entropy 0.01), ppo (ClipPPOLoss, Categorical logits, lr 5e-4, entropy 0), all with
+entropy 0.01), ppo (ClipPPOLoss, Categorical logits, lr 5e-4, entropy 0), ppo-ortho (the same with the
+amplitude network's initialisation: orthogonal, output gain 0.01), all with
 ``qirl_torch.neural.train_on_policy`` (2048-frame batches, 4 x 4 minibatches, GAE 0.99/0.95, lr decay,
 clip 0.5). Greedy success of 32 evaluation robots (env seed 10 000 + seed), first episode; and the
 success of the sampled policy (measurement for the amplitude actors), the same robots.
@@ -27,7 +28,20 @@ import time
 import torch
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-SETTINGS = {"qirl": {"lr": 2e-3, "k": 2.0}, "amp-ppo": {"lr": 5e-4, "ent": 0.01}, "ppo": {"lr": 5e-4, "ent": 0.0}}
+SETTINGS = {"qirl": {"lr": 2e-3, "k": 2.0}, "amp-ppo": {"lr": 5e-4, "ent": 0.01}, "ppo": {"lr": 5e-4, "ent": 0.0},
+            "ppo-ortho": {"lr": 5e-4, "ent": 0.0, "out_gain": 0.01}}
+
+
+def orthogonal_init_(mlp: torch.nn.Module, out_gain: float) -> torch.nn.Module:
+    """The amplitude network's initialisation on a logits MLP (PPO's usual one): orthogonal weights
+    with gain sqrt 2 in the hidden layers and ``out_gain`` in the output layer, zero biases, so the
+    first policy is near uniform as the amplitude actor's is."""
+    layers = [m for m in mlp.modules() if isinstance(m, torch.nn.Linear)]
+    with torch.no_grad():
+        for i, layer in enumerate(layers):
+            torch.nn.init.orthogonal_(layer.weight, out_gain if i == len(layers) - 1 else 2 ** 0.5)
+            layer.bias.zero_()
+    return mlp
 
 
 def make_task(task: str, batch: int, seed: int):
@@ -83,8 +97,11 @@ def run(method: str, seed: int, frames: int, task: str = "corridor", reward_scal
     s = dict(SETTINGS[method])
     if entropy is not None and method != "qirl":
         s["ent"] = entropy
-    if method == "ppo":
-        actor = ProbabilisticActor(TensorDictModule(nc.mlp(spec, env.action_spec.space.n, 64), ["observation"], ["logits"]),
+    if method in ("ppo", "ppo-ortho"):
+        logits = nc.mlp(spec, env.action_spec.space.n, 64)
+        if method == "ppo-ortho":
+            orthogonal_init_(logits, s["out_gain"])
+        actor = ProbabilisticActor(TensorDictModule(logits, ["observation"], ["logits"]),
                                    in_keys=["logits"], distribution_class=torch.distributions.Categorical,
                                    spec=env.action_spec, return_log_prob=True)
     else:
