@@ -66,7 +66,7 @@ def plot(groups: dict, path: str, target: float) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(7, 4))
+    fig, ax = plt.subplots(figsize=(7, 5.5))
     for (task, frames, method, setting), rows in groups.items():
         curves = [r["curve"] for r in rows if r.get("curve")]
         if not curves:
@@ -81,7 +81,7 @@ def plot(groups: dict, path: str, target: float) -> None:
     ax.set_xlabel("training frames")
     ax.set_ylabel("greedy success from the start")
     ax.set_ylim(-0.02, 1.02)
-    ax.legend(loc="upper left")
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.15), fontsize=8)  # below the axes
     ax.set_title("mean over seeds, 95 % bootstrap band")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
