@@ -36,11 +36,12 @@ def orthogonal_init_(mlp: torch.nn.Module, out_gain: float) -> torch.nn.Module:
     """The amplitude network's initialisation on a logits MLP (PPO's usual one): orthogonal weights
     with gain sqrt 2 in the hidden layers and ``out_gain`` in the output layer, zero biases, so the
     first policy is near uniform as the amplitude actor's is."""
+    from qirl_torch.neural.networks import _init_linear
+
     layers = [m for m in mlp.modules() if isinstance(m, torch.nn.Linear)]
     with torch.no_grad():
         for i, layer in enumerate(layers):
-            torch.nn.init.orthogonal_(layer.weight, out_gain if i == len(layers) - 1 else 2 ** 0.5)
-            layer.bias.zero_()
+            _init_linear(layer, "orthogonal", out_gain if i == len(layers) - 1 else 2 ** 0.5)
     return mlp
 
 
@@ -115,15 +116,15 @@ def run(method: str, seed: int, frames: int, task: str = "corridor", reward_scal
     opt = torch.optim.Adam(loss.parameters(), lr=s["lr"], eps=1e-5)
     from tensordict.nn import InteractionType
 
-    curve, eval_s, done = [], 0.0, [0]
+    curve, eval_s = [], 0.0
 
-    def checkpoint(step, batch, losses):
+    def checkpoint(step, batch, losses):  # batches are all of batch.numel() frames
         nonlocal eval_s
-        done[0] += batch.numel()
-        if eval_every > 0 and done[0] // eval_every > (done[0] - batch.numel()) // eval_every:
+        frames_done = (step + 1) * batch.numel()
+        if eval_every > 0 and frames_done // eval_every > (frames_done - batch.numel()) // eval_every:
             t = time.time()
             ev = qn.evaluate_policy(make_task(task, 32, 10_000 + seed), actor)
-            curve.append([done[0], float(ev["success"].float().mean()), float(ev["collision"].float().mean())])
+            curve.append([frames_done, float(ev["success"].float().mean()), float(ev["collision"].float().mean())])
             eval_s += time.time() - t
 
     t0 = time.time()

@@ -72,7 +72,7 @@ def plot(groups: dict, path: str, target: float) -> None:
         if not curves:
             continue
         n = min(len(c) for c in curves)
-        x = np.array([c[i][0] for c in curves[:1] for i in range(n)])
+        x = np.array([row[0] for row in curves[0][:n]])
         y = np.array([[c[i][1] for i in range(n)] for c in curves])  # [seeds, checkpoints]
         band = np.array([mean_ci(y[:, i])[1:] for i in range(n)])
         line, = ax.plot(x, y.mean(0), label=f"{method} ({setting}; {len(curves)} seeds)")

@@ -60,9 +60,14 @@ class GridParams:
     last_move: bool = False  # the previous move (0..7, -1 after a reset) as a last observation column
 
     @property
+    def goal_dim(self) -> int:
+        """Goal columns of the observation: cos b, sin b and distance in the navigation task, none in wander."""
+        return 3 if self.task == "navigation" else 0
+
+    @property
     def obs_dim(self) -> int:
-        """Observation columns: the ranges, the goal's cos b, sin b, distance (navigation), the last move."""
-        return self.num_sensors + (3 if self.task == "navigation" else 0) + int(self.last_move)
+        """Observation columns: the ranges, the goal's (``goal_dim``), the last move."""
+        return self.num_sensors + self.goal_dim + int(self.last_move)
 
     @property
     def move_column(self) -> int | None:
@@ -186,7 +191,7 @@ class GridWorld:
         self.moves = move_offsets(params.step_size).to(self.device)  # [8, 2]
         self.paths = path_offsets(self.moves).to(self.device)  # [8, n, 2]
         self.num_actions = 8
-        self.goal_dim = 3 if params.task == "navigation" else 0
+        self.goal_dim = params.goal_dim
         self.obs_dim = params.obs_dim
         diag = math.hypot(self.width, self.height)
         hi = [params.max_range] * params.num_sensors + ([1.0, 1.0, diag] if self.goal_dim else [])

@@ -34,6 +34,7 @@ its parameters and its generator; its own TorchRL state is not updated by the ru
 
 from __future__ import annotations
 
+import functools
 import hashlib
 
 import torch
@@ -407,6 +408,14 @@ class NavRunner:
         return self.algorithm.greedy_actions(self.tables, self.hp)
 
     # ------------------------------------------------------------------ checkpoints
+    @functools.cached_property
+    def _world_digest(self) -> str:
+        """SHA-1 of the maps (grid) or the floor plan (corridor): fixed after construction, so hashed once."""
+        digest = hashlib.sha1()
+        for t in (self.core.grids,) if self.grid else (self.core.segments, self.core.target_rect):
+            digest.update(t.detach().cpu().contiguous().numpy().tobytes())
+        return digest.hexdigest()
+
     def _setup(self) -> dict:
         """What a checkpoint must have been written with: the algorithm (its repr: configuration
         and options), the env kind, parameters and maps (a digest), the discretiser, the sizes (ints and strings, so ``weights_only`` loads it)."""
@@ -415,11 +424,6 @@ class NavRunner:
                 f"bearing_columns={list(d.bearing_columns)} distance_edges="
                 f"{None if d.distance_edges is None else d.distance_edges.tolist()} distance_column={d.distance_column} "
                 f"move_column={d.move_column} num_moves={d.num_moves}")
-        if getattr(self, "_world_digest", None) is None:  # the maps / the floor plan: fixed, hashed once
-            digest = hashlib.sha1()
-            for t in (self.core.grids,) if self.grid else (self.core.segments, self.core.target_rect):
-                digest.update(t.detach().cpu().contiguous().numpy().tobytes())
-            self._world_digest = digest.hexdigest()
         return {"algorithm": algorithm_fingerprint(self.algorithm), "env": type(self.core).__name__,
                 "params": repr(self.core.params),
                 "world": self._world_digest,
