@@ -5,13 +5,17 @@ exploring starts in training (x uniform in 1-14 m, any heading, as examples/corr
 ``--train-starts corridor``) and the evaluation from the paper's start;
 ``grid-sparse`` / ``grid-clustered`` the grid world's fixed start and goal of the Fig. 7 runs
 (examples/grid_navigation.py's PAIRS, time limit 1000; the network sees the 16 ranges and the goal's
-cos b, sin b and distance).
+cos b, sin b and distance); ``grid-sparse-es`` / ``grid-clustered-es`` the same with exploring starts in
+training (the goal fixed, the start drawn uniformly from the free cells of each episode) and the
+evaluation from the fixed start.
 
 Methods: qirl (AmplificationLoss lr 2e-3, k 2), amp-ppo (ClipPPOLoss on the amplitude actor, lr 5e-4,
 entropy 0.01), ppo (ClipPPOLoss, Categorical logits, lr 5e-4, entropy 0), ppo-ortho (the same with the
 amplitude network's initialisation: orthogonal, output gain 0.01), all with
 ``qirl_torch.neural.train_on_policy`` (2048-frame batches, 4 x 4 minibatches, GAE 0.99/0.95, lr decay,
-clip 0.5). Greedy success of 32 evaluation robots (env seed 10 000 + seed), first episode; and the
+clip 0.5); dqn (TorchRL's ``DQNLoss``, double DQN, soft target update tau 0.05, lr 5e-4: CartPole's
+search setting and loop of examples/neural_cartpole.py, one update of 128 replayed transitions per 8
+frames, epsilon 1 -> 0.05 over the first half, orthogonal init with output gain 1). Greedy success of 32 evaluation robots (env seed 10 000 + seed), first episode; and the
 success of the sampled policy (measurement for the amplitude actors), the same robots.
 
     OMP_NUM_THREADS=1 python benchmarks/neural_corridor_pilot.py --seeds 0,1 --out outputs/corridor_pilot.jsonl
@@ -29,7 +33,7 @@ import torch
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 SETTINGS = {"qirl": {"lr": 2e-3, "k": 2.0}, "amp-ppo": {"lr": 5e-4, "ent": 0.01}, "ppo": {"lr": 5e-4, "ent": 0.0},
-            "ppo-ortho": {"lr": 5e-4, "ent": 0.0, "out_gain": 0.01}}
+            "ppo-ortho": {"lr": 5e-4, "ent": 0.0, "out_gain": 0.01}, "dqn": {"lr": 5e-4, "tau": 0.05}}
 
 
 def orthogonal_init_(mlp: torch.nn.Module, out_gain: float) -> torch.nn.Module:
@@ -61,17 +65,65 @@ def make_task(task: str, batch: int, seed: int):
         plan = office_floor_plan(target_room=("north", 3))
         plan = dataclasses.replace(plan, start=(7.5, plan.start[1], 0.0))
         return CorridorEnv(batch, plan=plan, max_steps=400, start_jitter=(6.5, 0.3, math.pi), seed=seed)
-    if task in ("grid-sparse", "grid-clustered"):
+    if task.startswith("grid-"):  # grid-{sparse,clustered}[-es[-train]]
         sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "examples"))
         from grid_navigation import PAIRS
 
         m = task.split("-")[1]
         start, goal = PAIRS[m]
+        if task.endswith("-es-train"):  # exploring starts: any free start cell, the same goal
+            start = None
+        elif task not in ("grid-sparse", "grid-clustered", "grid-sparse-es", "grid-clustered-es"):
+            raise ValueError(f"unknown task {task!r}")
         return GridNavEnv(batch, maps=m, task="navigation", start=start, goal=goal, max_steps=1000, seed=seed)
     raise ValueError(f"unknown task {task!r}")
 
 
-TASKS = ("corridor", "corridor-room3", "corridor-room3-es", "grid-sparse", "grid-clustered")
+TASKS = ("corridor", "corridor-room3", "corridor-room3-es", "grid-sparse", "grid-clustered", "grid-sparse-es",
+         "grid-clustered-es")
+
+
+def q_value_actor(env) -> torch.nn.Module:
+    """DQN's greedy actor: a logits-shaped MLP read as Q values (orthogonal init, output gain 1)."""
+    import neural_comparison as nc
+    from torchrl.modules import QValueActor
+
+    net = orthogonal_init_(nc.mlp(env.observation_spec["observation"], env.action_spec.space.n, 64), 1.0)
+    return QValueActor(net, in_keys=["observation"], spec=env.action_spec_unbatched)
+
+
+def train_dqn(env, qnet, frames: int, s: dict, callback) -> None:
+    """examples/neural_cartpole.py's DQN loop on a robot env: 128-frame collector batches, 16
+    updates of 128 replayed transitions each (50 000-transition buffer, learning from 1000),
+    gradient clip 10; ``callback(step, batch, None)`` after every batch."""
+    from tensordict.nn import TensorDictSequential
+    from torchrl.collectors import Collector
+    from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+    from torchrl.modules import EGreedyModule
+    from torchrl.objectives import DQNLoss, SoftUpdate
+
+    explore = EGreedyModule(env.action_spec_unbatched, eps_init=1.0, eps_end=0.05, annealing_num_steps=frames // 2)
+    loss = DQNLoss(qnet, action_space=env.action_spec_unbatched, delay_value=True, double_dqn=True)
+    loss.make_value_estimator(gamma=0.99)
+    target = SoftUpdate(loss, tau=s["tau"])
+    opt = torch.optim.Adam(loss.parameters(), lr=s["lr"])
+    rb = TensorDictReplayBuffer(storage=LazyTensorStorage(50_000), batch_size=128)
+    fpb = 128
+    collector = Collector(env, TensorDictSequential(qnet, explore), frames_per_batch=fpb,
+                          total_frames=frames // fpb * fpb, auto_register_policy_transforms=False)
+    for i, batch in enumerate(collector):
+        rb.extend(batch.reshape(-1))
+        explore.step(batch.numel())
+        if len(rb) >= 1000:
+            for _ in range(16):
+                out = loss(rb.sample())
+                opt.zero_grad()
+                out["loss"].backward()
+                torch.nn.utils.clip_grad_norm_(loss.parameters(), 10.0)
+                opt.step()
+                target.step()
+        callback(i, batch, None)
+    collector.shutdown()
 
 
 def run(method: str, seed: int, frames: int, task: str = "corridor", reward_scale: float = 1.0,
@@ -96,9 +148,11 @@ def run(method: str, seed: int, frames: int, task: str = "corridor", reward_scal
         env = TransformedEnv(env, RewardScaling(loc=0.0, scale=reward_scale))
     spec = env.observation_spec["observation"]
     s = dict(SETTINGS[method])
-    if entropy is not None and method != "qirl":
+    if entropy is not None and method not in ("qirl", "dqn"):
         s["ent"] = entropy
-    if method in ("ppo", "ppo-ortho"):
+    if method == "dqn":
+        actor = q_value_actor(env)
+    elif method in ("ppo", "ppo-ortho"):
         logits = nc.mlp(spec, env.action_spec.space.n, 64)
         if method == "ppo-ortho":
             orthogonal_init_(logits, s["out_gain"])
@@ -107,13 +161,6 @@ def run(method: str, seed: int, frames: int, task: str = "corridor", reward_scal
                                    spec=env.action_spec, return_log_prob=True)
     else:
         actor = qn.amplitude_actor(env, hidden=(64, 64), seed=seed)
-    critic = qn.value_operator(qn.ValueNetwork.from_spec(spec, hidden=(64, 64)))
-    if method == "qirl":
-        loss = qn.AmplificationLoss(actor, critic, k=s["k"], kappa_max=0.95)
-    else:
-        loss = ClipPPOLoss(actor, critic, entropy_coeff=s["ent"], normalize_advantage=True)
-    loss.make_value_estimator(gamma=0.99, lmbda=0.95)
-    opt = torch.optim.Adam(loss.parameters(), lr=s["lr"], eps=1e-5)
     from tensordict.nn import InteractionType
 
     curve, eval_s = [], 0.0
@@ -128,8 +175,18 @@ def run(method: str, seed: int, frames: int, task: str = "corridor", reward_scal
             eval_s += time.time() - t
 
     t0 = time.time()
-    qn.train_on_policy(env, actor, loss, opt, total_frames=frames, frames_per_batch=2048,
-                       generator=torch.Generator().manual_seed(seed), callback=checkpoint)
+    if method == "dqn":
+        train_dqn(env, actor, frames, s, checkpoint)
+    else:
+        critic = qn.value_operator(qn.ValueNetwork.from_spec(spec, hidden=(64, 64)))
+        if method == "qirl":
+            loss = qn.AmplificationLoss(actor, critic, k=s["k"], kappa_max=0.95)
+        else:
+            loss = ClipPPOLoss(actor, critic, entropy_coeff=s["ent"], normalize_advantage=True)
+        loss.make_value_estimator(gamma=0.99, lmbda=0.95)
+        opt = torch.optim.Adam(loss.parameters(), lr=s["lr"], eps=1e-5)
+        qn.train_on_policy(env, actor, loss, opt, total_frames=frames, frames_per_batch=2048,
+                           generator=torch.Generator().manual_seed(seed), callback=checkpoint)
     train_s = time.time() - t0 - eval_s
 
     ev = qn.evaluate_policy(make_task(task, 32, 10_000 + seed), actor)

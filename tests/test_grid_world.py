@@ -303,6 +303,18 @@ def test_fixed_start_and_goal():
     assert again.xy[mask].tolist() == [[30, 200]] * 2 and again.xy[~mask].tolist() == [[34, 204]] * 3
 
 
+def test_fixed_goal_with_exploring_starts():
+    """GridParams(goal=) alone: every episode has that goal, and the starts are sampled free cells
+    (the exploring starts of benchmarks/neural_corridor_pilot.py's grid-*-es tasks)."""
+    w = GridWorld("sparse", GridParams(goal=(570, 200)))
+    state, obs = w.reset(64, torch.Generator().manual_seed(0))
+    assert state.goal.tolist() == [[570, 200]] * 64
+    assert len({tuple(c) for c in state.xy.tolist()}) > 50  # the starts spread over the map
+    assert not w.collides(state.map_id, state.xy).any()
+    dist = (state.goal - state.xy).to(torch.float32).norm(dim=-1)
+    assert torch.allclose(obs[:, -1], dist)
+
+
 def test_fixed_start_and_goal_errors():
     with pytest.raises(ValueError, match=r"start must be None or a cell \(x, y\) of two ints, got \(1, 2, 3\)"):
         GridParams(start=(1, 2, 3))
