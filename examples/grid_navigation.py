@@ -99,9 +99,10 @@ def make_runner(name, map_name, task, L, steps, args, disc, pair=None, env_seed=
 
 def state_tag(args) -> str:
     """Suffix of the navigation parts' file names: "" for 2048 states, "_distN" with N distance bins,
-    "_bearN" with N != 8 bearing sectors."""
+    "_bearN" with N != 8 bearing sectors, "_move" with the last move, "_es" with exploring starts."""
     tag = f"_dist{len(args.distance_edges) + 1}" if args.distance_edges else ""
-    return tag + (f"_bear{args.bearings}" if args.bearings != 8 else "") + ("_move" if args.last_move else "")
+    return (tag + (f"_bear{args.bearings}" if args.bearings != 8 else "") + ("_move" if args.last_move else "")
+            + ("_es" if args.train_starts == "free" else ""))
 
 
 def navigation_discretizer(args) -> RangeDiscretizer:
@@ -336,13 +337,17 @@ def fig7(args, written) -> dict:
         fig_t, ax_t = plt.subplots(rows, 2, figsize=(12, 4.6 * rows), squeeze=False)
         for mi, name in enumerate(args.methods):
             t0 = time.perf_counter()
-            runner = make_runner(name, map_name, "navigation", L, T, args, disc, pair=(start, goal))
+            # --train-starts free: training episodes start anywhere free (exploring starts), the goal stays;
+            # every evaluation below starts at the fixed start all the same
+            runner = make_runner(name, map_name, "navigation", L, T, args, disc,
+                                 pair=(start if args.train_starts == "fixed" else None, goal))
             world = runner.core
+            at_start = lambda n: torch.tensor([start], dtype=torch.int64).expand(n, 2)  # noqa: E731
             x, greedy_curve = [], []
             for c in range(checks):
                 runner.run(max_steps=T // checks)
                 g = greedy_rollout(world, runner.greedy_actions(), disc, torch.arange(L), torch.Generator().manual_seed(0),
-                                   args.nav_limit)
+                                   args.nav_limit, start=at_start(L))
                 x.append(runner.counter)
                 greedy_curve.append(g["success"].double().numpy())
             wall = time.perf_counter() - t0
@@ -353,12 +358,12 @@ def fig7(args, written) -> dict:
             # final greedy policy: from the start exactly, and from 20 starts jittered by up to 20 cells
             learner = torch.arange(L)
             g = greedy_rollout(world, runner.greedy_actions(), disc, learner, torch.Generator().manual_seed(0),
-                               args.nav_limit, keep_paths=True)
-            jit = jittered_starts(world, L * 20, 20, torch.Generator().manual_seed(7))
+                               args.nav_limit, start=at_start(L), keep_paths=True)
+            jit = jittered_starts(world, L * 20, 20, torch.Generator().manual_seed(7), start)
             gj = greedy_rollout(world, runner.greedy_actions(), disc, learner.repeat_interleave(20),
                                 torch.Generator().manual_seed(0), args.nav_limit, start=jit)
             go = greedy_rollout(world, own_policy(runner), disc, learner.repeat_interleave(20),
-                                torch.Generator().manual_seed(1), args.nav_limit)
+                                torch.Generator().manual_seed(1), args.nav_limit, start=at_start(L * 20))
             n_ok = int(g["success"].sum())
             ok_steps = g["steps"][g["success"]].double().numpy()
             train_success = np.stack([binned(res, l, T, 20, "success") for l in range(L)])  # [L, 20]
@@ -419,11 +424,13 @@ def fig7(args, written) -> dict:
     return out
 
 
-def jittered_starts(world: GridWorld, n: int, radius: int, gen: torch.Generator) -> torch.Tensor:
-    """``n`` free cells within ``radius`` cells (square) of the world's start, int64 ``[n, 2]``."""
+def jittered_starts(world: GridWorld, n: int, radius: int, gen: torch.Generator, start=None) -> torch.Tensor:
+    """``n`` free cells within ``radius`` cells (square) of ``start`` (default: the world's fixed
+    start), int64 ``[n, 2]``."""
+    centre = world.start if start is None else torch.tensor(start, dtype=torch.int64)
     out = []
     while len(out) < n:
-        xy = world.start + torch.randint(-radius, radius + 1, (2,), generator=gen)
+        xy = centre + torch.randint(-radius, radius + 1, (2,), generator=gen)
         if 0 <= xy[0] < world.width and 0 <= xy[1] < world.height and not bool(world.cspace[0, xy[1], xy[0]]):
             out.append(xy)
     return torch.stack(out)
@@ -581,6 +588,9 @@ def main(argv=None) -> list[str]:
     parser.add_argument("--last-move", action="store_true",
                         help="fig7/random: the robot's previous move in the observation and the state (x 9 states; "
                              "GridParams(last_move=True))")
+    parser.add_argument("--train-starts", choices=["fixed", "free"], default="fixed",
+                        help="fig7: training episodes start at the fixed start (default) or at any free cell "
+                             "(exploring starts; the goal stays fixed and the evaluations start at the fixed start)")
     parser.add_argument("--checkpoints", type=int, default=None,
                         help="greedy evaluations along training (default 20; quick 5)")
     args = parser.parse_args(argv)
