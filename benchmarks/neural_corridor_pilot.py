@@ -130,7 +130,8 @@ def run(method: str, seed: int, frames: int, task: str = "corridor", reward_scal
         entropy: float | None = None, eval_every: int = 0) -> dict:
     """One training run and its evaluation. ``reward_scale`` multiplies the training rewards
     (TorchRL's ``RewardScaling``; the evaluation envs are unscaled), ``entropy`` overrides the
-    PPO methods' entropy coefficient. ``eval_every`` > 0: also the greedy success of the same 32
+    entropy coefficient of every method but dqn (qirl: ``AmplificationLoss(entropy_coef=)``).
+    ``eval_every`` > 0: also the greedy success of the same 32
     evaluation robots each time the frames pass a multiple of it (the learning curve, ``curve``:
     ``[frames, success, collision]`` rows). A greedy evaluation draws no random numbers and uses
     its own env, so the training run is the same with or without it."""
@@ -148,7 +149,7 @@ def run(method: str, seed: int, frames: int, task: str = "corridor", reward_scal
         env = TransformedEnv(env, RewardScaling(loc=0.0, scale=reward_scale))
     spec = env.observation_spec["observation"]
     s = dict(SETTINGS[method])
-    if entropy is not None and method not in ("qirl", "dqn"):
+    if entropy is not None and method != "dqn":
         s["ent"] = entropy
     if method == "dqn":
         actor = q_value_actor(env)
@@ -180,7 +181,7 @@ def run(method: str, seed: int, frames: int, task: str = "corridor", reward_scal
     else:
         critic = qn.value_operator(qn.ValueNetwork.from_spec(spec, hidden=(64, 64)))
         if method == "qirl":
-            loss = qn.AmplificationLoss(actor, critic, k=s["k"], kappa_max=0.95)
+            loss = qn.AmplificationLoss(actor, critic, k=s["k"], kappa_max=0.95, entropy_coef=s.get("ent", 0.0))
         else:
             loss = ClipPPOLoss(actor, critic, entropy_coeff=s["ent"], normalize_advantage=True)
         loss.make_value_estimator(gamma=0.99, lmbda=0.95)
@@ -207,7 +208,8 @@ def main(argv=None) -> None:
     p.add_argument("--task", default="corridor", choices=TASKS, help="robot task (default corridor: room north 0)")
     p.add_argument("--out", default="outputs/corridor_pilot.jsonl", help="JSON-lines file (appended)")
     p.add_argument("--reward-scale", type=float, default=1.0, help="training rewards x this (default 1; e.g. 0.01)")
-    p.add_argument("--entropy", type=float, default=None, help="entropy coefficient of ppo / amp-ppo (default: theirs)")
+    p.add_argument("--entropy", type=float, default=None,
+                   help="entropy coefficient of qirl / ppo / amp-ppo (default: theirs, 0 for qirl and ppo)")
     p.add_argument("--eval-every", type=int, default=0,
                    help="greedy evaluation every this many frames, the learning curve (default 0: only at the end)")
     a = p.parse_args(argv)

@@ -116,6 +116,27 @@ def test_target_is_fixed_so_repeated_steps_stop_at_it():
     assert abs(float(p.mean()) - target_prob) < 1e-2
 
 
+def test_entropy_term_is_the_mean_measurement_entropy_and_raises_it():
+    """``entropy_coef``: loss_entropy = -coef * mean_s H(|alpha_theta(s)|^2) (a loop oracle), absent
+    at 0, and a gradient step on it alone makes the measurement distributions more uniform."""
+    actor, critic = _modules(seed=3)
+    td = _batch(actor, seed=3)
+    assert "loss_entropy" not in AmplificationLoss(actor, critic)(td.clone())
+    loss = AmplificationLoss(actor, critic, entropy_coef=0.05)
+    out = loss(td.clone())
+    with torch.no_grad():
+        p = probabilities(actor.network(td["observation"])).to(torch.float64)
+    h = [-sum(float(q) * float(torch.log(q)) for q in row if q > 0) for row in p]
+    torch.testing.assert_close(out["loss_entropy"].item(), -0.05 * sum(h) / len(h), rtol=1e-5, atol=1e-7)
+    opt = torch.optim.SGD(actor.network.parameters(), lr=1.0)
+    opt.zero_grad()
+    out["loss_entropy"].backward()
+    opt.step()
+    with torch.no_grad():
+        p2 = probabilities(actor.network(td["observation"])).to(torch.float64)
+    assert float(-(p2 * p2.log()).sum(-1).mean()) > sum(h) / len(h)
+
+
 def test_reward_scale_and_shift_do_not_change_the_update():
     """Normalised advantages: a positive affine change of the advantages gives the same loss."""
     actor, critic = _modules(seed=2)
