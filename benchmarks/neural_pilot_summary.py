@@ -3,8 +3,9 @@
 Per (task, frames, method): the greedy success of each seed, its mean and IQM with 95 % bootstrap
 CIs over seeds, the seeds at >= ``--target``, the sampled success, the greedy collisions and the
 training seconds. Where the runs have a ``curve`` (``--eval-every``): the first checkpoint at which
-each seed's greedy success reaches the target, and a plot of the mean greedy success over seeds
-(bootstrap band) against frames, one line per method.
+each seed's greedy success reaches the target, the first at which the mean over seeds does, and a
+plot of the mean greedy success over seeds (bootstrap band) against frames, one line per method
+and one panel per task.
 
     python benchmarks/neural_pilot_summary.py docs/results/neural_corridor_room3_es_scaled_2e6.jsonl \
         outputs/npilot2/room3_2e6_ppo.jsonl --plot outputs/npilot2/room3_2e6_curves.png
@@ -41,9 +42,17 @@ def first_at(curve: list, target: float) -> int | None:
     return next((frames for frames, success, _ in curve if success >= target), None)
 
 
+def mean_curve(curves: list) -> tuple[np.ndarray, np.ndarray]:
+    """Checkpoint frames ``[n]`` and the greedy success ``[seeds, n]`` of runs with curves (cut to
+    the shortest)."""
+    n = min(len(c) for c in curves)
+    return np.array([row[0] for row in curves[0][:n]]), np.array([[c[i][1] for i in range(n)] for c in curves])
+
+
 def table(groups: dict, target: float) -> str:
     head = ("| task | frames | method (setting) | seeds | greedy success per seed | mean [95 % CI] | IQM [95 % CI] | "
-            f"seeds >= {target} | first checkpoint >= {target}, per seed | sampled success | greedy collisions | training s |")
+            f"seeds >= {target} | first checkpoint >= {target}, per seed | mean over seeds first >= {target} | "
+            "sampled success | greedy collisions | training s |")
     lines = [head, "|" + "---|" * head.count(" | ") + "---|"]
     for (task, frames, method, setting), rows in groups.items():
         g = np.array([r["success"] for r in rows])
@@ -51,10 +60,15 @@ def table(groups: dict, target: float) -> str:
         curves = [r.get("curve") for r in rows]
         first = ", ".join("-" if c is None else (f"{f:.1e}" if (f := first_at(c, target)) else "never")
                           for c in curves) if any(c is not None for c in curves) else "-"
+        mean_first = "-"
+        if all(c is not None for c in curves):
+            x, y = mean_curve(curves)
+            hit = np.nonzero(y.mean(0) >= target)[0]
+            mean_first = f"{x[hit[0]]:.1e}" if hit.size else "never"
         t = [r["train_s"] for r in rows]
         lines.append(f"| {task} | {frames:.0e} | {method} ({setting}) | {','.join(str(r['seed']) for r in rows)} | "
                      f"{', '.join(f'{x:.2f}' for x in g)} | {m[0]:.2f} [{m[1]:.2f}, {m[2]:.2f}] | "
-                     f"{iq[0]:.2f} [{iq[1]:.2f}, {iq[2]:.2f}] | {int((g >= target).sum())}/{len(g)} | {first} | "
+                     f"{iq[0]:.2f} [{iq[1]:.2f}, {iq[2]:.2f}] | {int((g >= target).sum())}/{len(g)} | {first} | {mean_first} | "
                      f"{np.mean([r['sampled_success'] for r in rows]):.2f} | {np.mean([r['collision'] for r in rows]):.2f} | "
                      f"{min(t):.0f}-{max(t):.0f} |")
     return "\n".join(lines)
@@ -66,23 +80,23 @@ def plot(groups: dict, path: str, target: float) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(7, 5.5))
-    for (task, frames, method, setting), rows in groups.items():
-        curves = [r["curve"] for r in rows if r.get("curve")]
-        if not curves:
-            continue
-        n = min(len(c) for c in curves)
-        x = np.array([row[0] for row in curves[0][:n]])
-        y = np.array([[c[i][1] for i in range(n)] for c in curves])  # [seeds, checkpoints]
-        band = np.array([mean_ci(y[:, i])[1:] for i in range(n)])
-        line, = ax.plot(x, y.mean(0), label=f"{method} ({setting}; {len(curves)} seeds)")
-        ax.fill_between(x, band[:, 0], band[:, 1], color=line.get_color(), alpha=0.2)
-    ax.axhline(target, color="grey", ls=":", lw=1)
-    ax.set_xlabel("training frames")
-    ax.set_ylabel("greedy success from the start")
-    ax.set_ylim(-0.02, 1.02)
-    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.15), fontsize=8)  # below the axes
-    ax.set_title("mean over seeds, 95 % bootstrap band")
+    tasks = sorted({task for task, *_ in groups})
+    fig, axes = plt.subplots(1, len(tasks), figsize=(7 * len(tasks), 5.5), squeeze=False)
+    for ax, name in zip(axes[0], tasks):  # one panel per task
+        for (task, frames, method, setting), rows in groups.items():
+            curves = [r["curve"] for r in rows if r.get("curve")]
+            if task != name or not curves:
+                continue
+            x, y = mean_curve(curves)  # y: [seeds, checkpoints]
+            band = np.array([mean_ci(y[:, i])[1:] for i in range(len(x))])
+            line, = ax.plot(x, y.mean(0), label=f"{method} ({setting}; {frames:.0e} frames; {len(curves)} seeds)")
+            ax.fill_between(x, band[:, 0], band[:, 1], color=line.get_color(), alpha=0.2)
+        ax.axhline(target, color="grey", ls=":", lw=1)
+        ax.set_xlabel("training frames")
+        ax.set_ylabel("greedy success from the start")
+        ax.set_ylim(-0.02, 1.02)
+        ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.15), fontsize=8)  # below the axes
+        ax.set_title(f"{name}: mean over seeds, 95 % bootstrap band")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     print(f"wrote {path}")
