@@ -32,6 +32,7 @@ import time
 import torch
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+EXAMPLES = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "examples")
 SETTINGS = {"qirl": {"lr": 2e-3, "k": 2.0}, "amp-ppo": {"lr": 5e-4, "ent": 0.01}, "ppo": {"lr": 5e-4, "ent": 0.0},
             "ppo-ortho": {"lr": 5e-4, "ent": 0.0, "out_gain": 0.01}, "dqn": {"lr": 5e-4, "tau": 0.05}}
 
@@ -66,7 +67,7 @@ def make_task(task: str, batch: int, seed: int):
         plan = dataclasses.replace(plan, start=(7.5, plan.start[1], 0.0))
         return CorridorEnv(batch, plan=plan, max_steps=400, start_jitter=(6.5, 0.3, math.pi), seed=seed)
     if task.startswith("grid-"):  # grid-{sparse,clustered}[-es[-train]]
-        sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "examples"))
+        sys.path.insert(0, EXAMPLES)
         from grid_navigation import PAIRS
 
         m = task.split("-")[1]
@@ -102,6 +103,9 @@ def train_dqn(env, qnet, frames: int, s: dict, callback) -> None:
     from torchrl.modules import EGreedyModule
     from torchrl.objectives import DQNLoss, SoftUpdate
 
+    sys.path.insert(0, EXAMPLES)
+    from neural_cartpole import dqn_updates
+
     explore = EGreedyModule(env.action_spec_unbatched, eps_init=1.0, eps_end=0.05, annealing_num_steps=frames // 2)
     loss = DQNLoss(qnet, action_space=env.action_spec_unbatched, delay_value=True, double_dqn=True)
     loss.make_value_estimator(gamma=0.99)
@@ -115,13 +119,7 @@ def train_dqn(env, qnet, frames: int, s: dict, callback) -> None:
         rb.extend(batch.reshape(-1))
         explore.step(batch.numel())
         if len(rb) >= 1000:
-            for _ in range(16):
-                out = loss(rb.sample())
-                opt.zero_grad()
-                out["loss"].backward()
-                torch.nn.utils.clip_grad_norm_(loss.parameters(), 10.0)
-                opt.step()
-                target.step()
+            dqn_updates(loss, opt, target, rb, 16)
         callback(i, batch, None)
     collector.shutdown()
 

@@ -157,6 +157,18 @@ def run_on_policy(method: str, seed: int, lr: float, frames: int, k: float = 1.0
     return {"final_return": evaluate(actor, 100, 10_000 + seed), "train_s": train_s, "curve": curve}
 
 
+def dqn_updates(loss, opt, target, rb, n: int) -> None:
+    """``n`` DQN updates, each on a batch sampled from the replay buffer ``rb``: one Adam step on
+    ``loss`` with the gradient norm clipped at 10, then a soft target update."""
+    for _ in range(n):
+        out = loss(rb.sample())
+        opt.zero_grad()
+        out["loss"].backward()
+        nn.utils.clip_grad_norm_(loss.parameters(), 10.0)
+        opt.step()
+        target.step()
+
+
 def run_dqn(seed: int, lr: float, frames: int, tau: float = 0.01, eval_every: int = 80) -> dict:
     from tensordict.nn import TensorDictSequential
     from torchrl.collectors import Collector
@@ -185,13 +197,7 @@ def run_dqn(seed: int, lr: float, frames: int, tau: float = 0.01, eval_every: in
         rb.extend(batch.reshape(-1))
         explore.step(batch.numel())
         if len(rb) >= 1000:
-            for _ in range(16):
-                out = loss(rb.sample())
-                opt.zero_grad()
-                out["loss"].backward()
-                nn.utils.clip_grad_norm_(loss.parameters(), 10.0)
-                opt.step()
-                target.step()
+            dqn_updates(loss, opt, target, rb, 16)
         if (i + 1) % eval_every == 0 or i + 1 == n_batches:
             te = time.time()
             recent = train_returns[-20:]
