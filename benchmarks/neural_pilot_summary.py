@@ -81,6 +81,9 @@ def plot(groups: dict, path: str, target: float) -> None:
     import matplotlib.pyplot as plt
 
     tasks = sorted({task for task, *_ in groups})
+    colours = {}  # one colour per (method, setting) in every panel
+    for _, _, method, setting in groups:
+        colours.setdefault((method, setting), f"C{len(colours)}")
     fig, axes = plt.subplots(1, len(tasks), figsize=(7 * len(tasks), 5.5), squeeze=False)
     for ax, name in zip(axes[0], tasks):  # one panel per task
         for (task, frames, method, setting), rows in groups.items():
@@ -89,8 +92,9 @@ def plot(groups: dict, path: str, target: float) -> None:
                 continue
             x, y = mean_curve(curves)  # y: [seeds, checkpoints]
             band = np.array([mean_ci(y[:, i])[1:] for i in range(len(x))])
-            line, = ax.plot(x, y.mean(0), label=f"{method} ({setting}; {frames:.0e} frames; {len(curves)} seeds)")
-            ax.fill_between(x, band[:, 0], band[:, 1], color=line.get_color(), alpha=0.2)
+            c = colours[(method, setting)]
+            ax.plot(x, y.mean(0), color=c, label=f"{method} ({setting}; {frames:.0e} frames; {len(curves)} seeds)")
+            ax.fill_between(x, band[:, 0], band[:, 1], color=c, alpha=0.2)
         ax.axhline(target, color="grey", ls=":", lw=1)
         ax.set_xlabel("training frames")
         ax.set_ylabel("greedy success from the start")
