@@ -15,8 +15,9 @@ amplitude network's initialisation: orthogonal, output gain 0.01), all with
 ``qirl_torch.neural.train_on_policy`` (2048-frame batches, 4 x 4 minibatches, GAE 0.99/0.95, lr decay,
 clip 0.5); dqn (TorchRL's ``DQNLoss``, double DQN, soft target update tau 0.05, lr 5e-4: CartPole's
 search setting and loop of examples/neural_cartpole.py, one update of 128 replayed transitions per 8
-frames, epsilon 1 -> 0.05 over the first half, orthogonal init with output gain 1). Greedy success of 32 evaluation robots (env seed 10 000 + seed), first episode; and the
-success of the sampled policy (measurement for the amplitude actors), the same robots.
+frames, epsilon 1 -> 0.05 over the first half, orthogonal init with output gain 1). Greedy success of
+32 evaluation robots (env seed 10 000 + seed), first episode; and the success of the sampled policy
+(measurement for the amplitude actors), the same robots.
 
     OMP_NUM_THREADS=1 python benchmarks/neural_corridor_pilot.py --seeds 0,1 --out outputs/corridor_pilot.jsonl
 """

@@ -68,7 +68,8 @@ def table(groups: dict, target: float) -> str:
         t = [r["train_s"] for r in rows]
         lines.append(f"| {task} | {frames:.0e} | {method} ({setting}) | {','.join(str(r['seed']) for r in rows)} | "
                      f"{', '.join(f'{x:.2f}' for x in g)} | {m[0]:.2f} [{m[1]:.2f}, {m[2]:.2f}] | "
-                     f"{iq[0]:.2f} [{iq[1]:.2f}, {iq[2]:.2f}] | {int((g >= target).sum())}/{len(g)} | {first} | {mean_first} | "
+                     f"{iq[0]:.2f} [{iq[1]:.2f}, {iq[2]:.2f}] | {int((g >= target).sum())}/{len(g)} | {first} | "
+                     f"{mean_first} | "
                      f"{np.mean([r['sampled_success'] for r in rows]):.2f} | {np.mean([r['collision'] for r in rows]):.2f} | "
                      f"{min(t):.0f}-{max(t):.0f} |")
     return "\n".join(lines)
@@ -93,7 +94,8 @@ def plot(groups: dict, path: str, target: float) -> None:
             x, y = mean_curve(curves)  # y: [seeds, checkpoints]
             band = np.array([mean_ci(y[:, i])[1:] for i in range(len(x))])
             c = colours[(method, setting)]
-            ax.plot(x, y.mean(0), color=c, label=f"{method} ({setting}; {frames:.0e} frames; {len(curves)} seeds)")
+            label = f"{method} ({setting}; {frames:.0e} frames; {len(curves)} seeds)"
+            ax.plot(x, y.mean(0), color=c, label=label)
             ax.fill_between(x, band[:, 0], band[:, 1], color=c, alpha=0.2)
         ax.axhline(target, color="grey", ls=":", lw=1)
         ax.set_xlabel("training frames")
