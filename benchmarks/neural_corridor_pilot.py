@@ -32,8 +32,9 @@ import time
 
 import torch
 
+# neural_comparison beside this file; grid_navigation and neural_cartpole in examples/ (once, at import)
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-EXAMPLES = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "examples")
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "examples"))
 SETTINGS = {"qirl": {"lr": 2e-3, "k": 2.0}, "amp-ppo": {"lr": 5e-4, "ent": 0.01}, "ppo": {"lr": 5e-4, "ent": 0.0},
             "ppo-ortho": {"lr": 5e-4, "ent": 0.0, "out_gain": 0.01}, "dqn": {"lr": 5e-4, "tau": 0.05}}
 
@@ -67,16 +68,13 @@ def make_task(task: str, batch: int, seed: int):
         plan = office_floor_plan(target_room=("north", 3))
         plan = dataclasses.replace(plan, start=(7.5, plan.start[1], 0.0))
         return CorridorEnv(batch, plan=plan, max_steps=400, start_jitter=(6.5, 0.3, math.pi), seed=seed)
-    if task.startswith("grid-"):  # grid-{sparse,clustered}[-es[-train]]
-        sys.path.insert(0, EXAMPLES)
+    m, _, variant = task.removeprefix("grid-").partition("-")
+    if task.startswith("grid-") and m in ("sparse", "clustered") and variant in ("", "es", "es-train"):
         from grid_navigation import PAIRS
 
-        m = task.split("-")[1]
         start, goal = PAIRS[m]
-        if task.endswith("-es-train"):  # exploring starts: any free start cell, the same goal
+        if variant == "es-train":  # exploring starts: any free start cell, the same goal
             start = None
-        elif task not in ("grid-sparse", "grid-clustered", "grid-sparse-es", "grid-clustered-es"):
-            raise ValueError(f"unknown task {task!r}")
         return GridNavEnv(batch, maps=m, task="navigation", start=start, goal=goal, max_steps=1000, seed=seed)
     raise ValueError(f"unknown task {task!r}")
 
@@ -104,7 +102,6 @@ def train_dqn(env, qnet, frames: int, s: dict, callback) -> None:
     from torchrl.modules import EGreedyModule
     from torchrl.objectives import DQNLoss, SoftUpdate
 
-    sys.path.insert(0, EXAMPLES)
     from neural_cartpole import dqn_updates
 
     explore = EGreedyModule(env.action_spec_unbatched, eps_init=1.0, eps_end=0.05, annealing_num_steps=frames // 2)
