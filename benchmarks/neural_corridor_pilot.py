@@ -123,11 +123,13 @@ def train_dqn(env, qnet, frames: int, s: dict, callback) -> None:
 
 
 def run(method: str, seed: int, frames: int, task: str = "corridor", reward_scale: float = 1.0,
-        entropy: float | None = None, eval_every: int = 0, kappa_max: float | None = None) -> dict:
+        entropy: float | None = None, eval_every: int = 0, kappa_max: float | None = None,
+        lr: float | None = None) -> dict:
     """One training run and its evaluation. ``reward_scale`` multiplies the training rewards
     (TorchRL's ``RewardScaling``; the evaluation envs are unscaled), ``entropy`` overrides the
     entropy coefficient of every method but dqn (qirl: ``AmplificationLoss(entropy_coef=)``),
-    ``kappa_max`` qirl's largest amplification step (default 0.95).
+    ``kappa_max`` qirl's largest amplification step (default 0.95), ``lr`` the learning rate of any
+    method (default: SETTINGS).
     ``eval_every`` > 0: also the greedy success of the same 32
     evaluation robots each time the frames pass a multiple of it (the learning curve, ``curve``:
     ``[frames, success, collision]`` rows). A greedy evaluation draws no random numbers and uses
@@ -150,6 +152,8 @@ def run(method: str, seed: int, frames: int, task: str = "corridor", reward_scal
         s["ent"] = entropy
     if kappa_max is not None and method == "qirl":
         s["kappa_max"] = kappa_max
+    if lr is not None:
+        s["lr"] = lr
     if method == "dqn":
         actor = q_value_actor(env)
     elif method in ("ppo", "ppo-ortho"):
@@ -211,6 +215,7 @@ def main(argv=None) -> None:
     p.add_argument("--entropy", type=float, default=None,
                    help="entropy coefficient of qirl / ppo / amp-ppo (default: theirs, 0 for qirl and ppo)")
     p.add_argument("--kappa-max", type=float, default=None, help="qirl's kappa_max (default 0.95)")
+    p.add_argument("--lr", type=float, default=None, help="learning rate of every method (default: SETTINGS)")
     p.add_argument("--eval-every", type=int, default=0,
                    help="greedy evaluation every this many frames, the learning curve (default 0: only at the end)")
     a = p.parse_args(argv)
@@ -218,7 +223,7 @@ def main(argv=None) -> None:
     os.makedirs(os.path.dirname(a.out) or ".", exist_ok=True)
     for seed in [int(x) for x in a.seeds.split(",")]:
         for m in a.methods.split(","):
-            res = run(m, seed, a.frames, a.task, a.reward_scale, a.entropy, a.eval_every, a.kappa_max)
+            res = run(m, seed, a.frames, a.task, a.reward_scale, a.entropy, a.eval_every, a.kappa_max, a.lr)
             with open(a.out, "a") as f:
                 f.write(json.dumps(res) + "\n")
             print(json.dumps(res), flush=True)

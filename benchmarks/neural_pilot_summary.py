@@ -3,7 +3,8 @@
 Per (task, frames, method): the greedy success of each seed, its mean and IQM with 95 % bootstrap
 CIs over seeds, the seeds at >= ``--target``, the sampled success, the greedy collisions and the
 training seconds. Where the runs have a ``curve`` (``--eval-every``): the first checkpoint at which
-each seed's greedy success reaches the target, the first at which the mean over seeds does, and a
+each seed's greedy success reaches the target, the first at which the mean over seeds does, the
+mean greedy success over the checkpoints and the end (area under the curve), and a
 plot of the mean greedy success over seeds (bootstrap band) against frames, one line per method
 and one panel per task.
 
@@ -42,6 +43,12 @@ def first_at(curve: list, target: float) -> int | None:
     return next((frames for frames, success, _ in curve if success >= target), None)
 
 
+def curve_area(row: dict) -> float:
+    """Mean greedy success over a run's checkpoints and its final evaluation (the area under the
+    learning curve, per checkpoint): high for a run that learns early and keeps it."""
+    return float(np.mean([success for _, success, _ in row["curve"]] + [row["success"]]))
+
+
 def mean_curve(curves: list) -> tuple[np.ndarray, np.ndarray]:
     """Checkpoint frames ``[n]`` and the greedy success ``[seeds, n]`` of runs with curves (cut to
     the shortest)."""
@@ -52,6 +59,7 @@ def mean_curve(curves: list) -> tuple[np.ndarray, np.ndarray]:
 def table(groups: dict, target: float) -> str:
     head = ("| task | frames | method (setting) | seeds | greedy success per seed | mean [95 % CI] | IQM [95 % CI] | "
             f"seeds >= {target} | first checkpoint >= {target}, per seed | mean over seeds first >= {target} | "
+            "mean over checkpoints and end | "
             "sampled success | greedy collisions | training s |")
     lines = [head, "|" + "---|" * head.count(" | ") + "---|"]
     for (task, frames, method, setting), rows in groups.items():
@@ -60,8 +68,9 @@ def table(groups: dict, target: float) -> str:
         curves = [r.get("curve") for r in rows]
         first = ", ".join("-" if c is None else (f"{f:.1e}" if (f := first_at(c, target)) else "never")
                           for c in curves) if any(c is not None for c in curves) else "-"
-        mean_first = "-"
+        mean_first = area = "-"
         if all(c is not None for c in curves):
+            area = f"{np.mean([curve_area(r) for r in rows]):.2f}"
             x, y = mean_curve(curves)
             hit = np.nonzero(y.mean(0) >= target)[0]
             mean_first = f"{x[hit[0]]:.1e}" if hit.size else "never"
@@ -69,7 +78,7 @@ def table(groups: dict, target: float) -> str:
         lines.append(f"| {task} | {frames:.0e} | {method} ({setting}) | {','.join(str(r['seed']) for r in rows)} | "
                      f"{', '.join(f'{x:.2f}' for x in g)} | {m[0]:.2f} [{m[1]:.2f}, {m[2]:.2f}] | "
                      f"{iq[0]:.2f} [{iq[1]:.2f}, {iq[2]:.2f}] | {int((g >= target).sum())}/{len(g)} | {first} | "
-                     f"{mean_first} | "
+                     f"{mean_first} | {area} | "
                      f"{np.mean([r['sampled_success'] for r in rows]):.2f} | {np.mean([r['collision'] for r in rows]):.2f} | "
                      f"{min(t):.0f}-{max(t):.0f} |")
     return "\n".join(lines)
