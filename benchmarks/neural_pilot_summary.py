@@ -121,9 +121,12 @@ def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("files", nargs="+", help="JSON-lines files of neural_corridor_pilot.py")
     p.add_argument("--target", type=float, default=0.9, help="greedy success target (default 0.9)")
+    p.add_argument("--tasks", default=None, help="comma list: only these tasks (default: all in the files)")
     p.add_argument("--plot", default=None, help="PNG of the learning curves (runs with --eval-every only)")
     a = p.parse_args(argv)
     groups = load(a.files)
+    if a.tasks:
+        groups = {key: rows for key, rows in groups.items() if key[0] in a.tasks.split(",")}
     print(table(groups, a.target))
     if a.plot:
         plot(groups, a.plot, a.target)
