@@ -21,6 +21,14 @@ With ``GridParams.last_move`` the observation gets one more, last column: the ro
 move (0..7; -1 after a reset), what its own odometry tells it. It lets a memoryless table tell
 apart places that read alike but were entered from different sides (``RangeDiscretizer``'s
 ``move_column``; docs/results-navigation.md, "last move").
+With ``GridParams.shaping = c > 0`` the navigation reward gets potential-based shaping (Ng, Harada
+and Russell 1999) on the goal distance ``d`` (cells, robot centre to goal): the potential is
+``Phi = -c d`` and each step adds ``F = gamma_s Phi(s') - Phi(s) = c (d - gamma_s d')`` with
+``gamma_s = shaping_gamma``. The potential is kept at terminal states (not set to 0), so a return
+changes by ``gamma_s^T Phi(s_T) - Phi(s_0)``: the start's term is the same for every policy, the
+goal's is at most ``c goal_radius``, and a collision costs ``c d`` more the farther from the goal it
+happens. A path that reaches the goal without collision is optimal in both tasks. The sign of a
+terminal reward is kept (checked in ``GridWorld``), so a success is still a positive termination.
 Episodes are truncated (not terminated) after ``max_steps`` steps.
 """
 
@@ -58,6 +66,8 @@ class GridParams:
     start: tuple[int, int] | None = None  # a fixed start cell (x, y) of every episode; None: sampled
     goal: tuple[int, int] | None = None  # a fixed goal cell (x, y), navigation only; None: sampled
     last_move: bool = False  # the previous move (0..7, -1 after a reset) as a last observation column
+    shaping: float = 0.0  # navigation: potential-based shaping on the goal distance, cells^-1 (0: the paper's rewards)
+    shaping_gamma: float = 0.99  # the discount of the shaping term (the learner's gamma; the paper's 0.99)
 
     @property
     def goal_dim(self) -> int:
@@ -88,6 +98,14 @@ class GridParams:
             raise ValueError(f"last_move must be a bool, got {self.last_move!r}")
         if self.task not in TASKS:
             raise ValueError(f"task must be one of {TASKS}, got {self.task!r}")
+        if isinstance(self.shaping, bool) or not isinstance(self.shaping, (int, float)) or not (
+                math.isfinite(self.shaping) and self.shaping >= 0):
+            raise ValueError(f"shaping must be a finite number >= 0, got {self.shaping!r}")
+        if self.shaping and self.task != "navigation":
+            raise ValueError(f"shaping needs the goal distance: task 'navigation', not {self.task!r}")
+        if isinstance(self.shaping_gamma, bool) or not isinstance(self.shaping_gamma, (int, float)) or not (
+                0 < self.shaping_gamma <= 1):
+            raise ValueError(f"shaping_gamma must lie in (0, 1], got {self.shaping_gamma!r}")
         for name in ("robot_radius",):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
@@ -198,6 +216,8 @@ class GridWorld:
         lo = [0.0] * params.num_sensors + ([-1.0, -1.0, 0.0] if self.goal_dim else [])
         if params.last_move:
             lo, hi = lo + [-1.0], hi + [float(self.num_actions - 1)]
+        if params.shaping:
+            self._check_shaping(params, diag)
         #: column of the previous move in the observation (None without ``params.last_move``)
         self.move_column = params.move_column
         self.obs_low = torch.tensor(lo, dtype=torch.float32, device=self.device)
@@ -316,6 +336,9 @@ class GridWorld:
             d2 = (end - state.goal).square().sum(-1)
             reached = ~collided & (d2 <= p.goal_radius**2)
             reward = torch.where(collided, p.collision_reward, torch.where(reached, p.goal_reward, p.step_reward))
+            if p.shaping:  # F = c (d - gamma_s d'), float32 (distances exact: integer squares < 2^24)
+                d_old = (state.xy - state.goal).square().sum(-1).to(torch.float32).sqrt()
+                reward = reward.to(torch.float32) + p.shaping * (d_old - p.shaping_gamma * d2.to(torch.float32).sqrt())
         else:
             reached = torch.zeros_like(collided)
             reward = torch.where(collided, p.collision_reward, p.survive_reward)
@@ -324,6 +347,16 @@ class GridWorld:
         return new, self.observe(new), reward.to(torch.float32), terminated, truncated
 
     # ------------------------------------------------------------------ checks
+    def _check_shaping(self, p: GridParams, diag: float) -> None:
+        """The shaping term must not flip a terminal reward's sign: a goal stays positive (its
+        ``F >= -c gamma_s goal_radius``), a collision negative (``F <= c (sqrt 2 step + (1 - gamma_s) diag)``)."""
+        worst_goal = p.goal_reward - p.shaping * p.shaping_gamma * p.goal_radius
+        worst_collision = p.collision_reward + p.shaping * (math.sqrt(2) * p.step_size + (1 - p.shaping_gamma) * diag)
+        if not (worst_goal > 0 and worst_collision < 0):
+            raise ValueError(f"shaping {p.shaping} (shaping_gamma {p.shaping_gamma}) is too large for this map: a goal "
+                             f"reward could fall to {worst_goal:.3g} and a collision's rise to {worst_collision:.3g}; a "
+                             "success must stay a positive termination and a collision a negative one")
+
     def _check_index(self, x, name, shape, upper):
         if not isinstance(x, torch.Tensor) or x.dtype not in (torch.int64, torch.int32):
             raise TypeError(f"{name} must be an int64 tensor, got {getattr(x, 'dtype', type(x).__name__)}")

@@ -23,7 +23,9 @@ Parts (``--parts``):
 
 ``--distance-edges 25,50,...`` adds goal-distance bins to the navigation parts' states (without
 them, progress towards the goal through the open field changes no state); their files get the
-suffix ``_distN`` (N bins).
+suffix ``_distN`` (N bins). ``--shaping C`` adds potential-based shaping on the goal distance to
+the training reward (``GridParams.shaping``: ``+ C (d - 0.99 d')``; suffix ``_shapeC``); success,
+collision and the evaluations are as without it.
 
 ``grid_navigation_<parts>.json`` goes to ``--out`` (default ``outputs/grid_navigation``), the
 pictures to ``--figures`` (default ``--out``); ``--figures docs/img`` regenerates the
@@ -99,10 +101,11 @@ def make_runner(name, map_name, task, L, steps, args, disc, pair=None, env_seed=
 
 def state_tag(args) -> str:
     """Suffix of the navigation parts' file names: "" for 2048 states, "_distN" with N distance bins,
-    "_bearN" with N != 8 bearing sectors, "_move" with the last move, "_es" with exploring starts."""
+    "_bearN" with N != 8 bearing sectors, "_move" with the last move, "_es" with exploring starts, "_shapeC"
+    with shaping C."""
     tag = f"_dist{len(args.distance_edges) + 1}" if args.distance_edges else ""
     return (tag + (f"_bear{args.bearings}" if args.bearings != 8 else "") + ("_move" if args.last_move else "")
-            + ("_es" if args.train_starts == "free" else ""))
+            + ("_es" if args.train_starts == "free" else "") + (f"_shape{args.shaping:g}" if args.shaping else ""))
 
 
 def navigation_discretizer(args) -> RangeDiscretizer:
@@ -114,7 +117,8 @@ def navigation_discretizer(args) -> RangeDiscretizer:
 
 def nav_params(args, **kwargs) -> GridParams:
     """The navigation task's parameters: ``--nav-limit``, ``--last-move``, and ``kwargs``."""
-    return GridParams(task="navigation", max_steps=args.nav_limit, last_move=args.last_move, **kwargs)
+    return GridParams(task="navigation", max_steps=args.nav_limit, last_move=args.last_move, shaping=args.shaping,
+                      **kwargs)
 
 
 # ------------------------------------------------------------------ greedy rollouts (torch env core)
@@ -588,6 +592,9 @@ def main(argv=None) -> list[str]:
     parser.add_argument("--last-move", action="store_true",
                         help="fig7/random: the robot's previous move in the observation and the state (x 9 states; "
                              "GridParams(last_move=True))")
+    parser.add_argument("--shaping", type=float, default=0.0,
+                        help="navigation: potential-based shaping on the goal distance, reward + C (d - 0.99 d') "
+                             "in training (GridParams.shaping; default 0, the paper's rewards)")
     parser.add_argument("--train-starts", choices=["fixed", "free"], default="fixed",
                         help="fig7: training episodes start at the fixed start (default) or at any free cell "
                              "(exploring starts; the goal stays fixed and the evaluations start at the fixed start)")

@@ -218,7 +218,8 @@ class NavRunner:
                        n_dist_edges=0 if d.distance_edges is None else d.distance_edges.numel(),
                        move_bins=d.move_bins,
                        step_reward=float(p.step_reward), goal_reward=float(p.goal_reward),
-                       collision_reward=float(p.collision_reward))
+                       collision_reward=float(p.collision_reward),
+                       shaping=float(getattr(p, "shaping", 0.0)), shaping_gamma=float(getattr(p, "shaping_gamma", 1.0)))
         tensors = dict(members=c(d.members, u8), edges=c(d.edges, f32), radix=c(d._radix, i64),
                        dist_edges=None if d.distance_edges is None else c(d.distance_edges, f32))
         if self.grid:

@@ -173,6 +173,51 @@ def test_rewards_goal_collision_truncation():
     assert r.tolist() == [1.0] and not te.any()
 
 
+def test_shaping_is_the_potential_difference():
+    """GridParams.shaping: reward + c (d - gamma_s d') (d: goal distance before, d': after), every
+    branch (step, goal, collision) by hand; an episode's shaped return telescopes to the paper's
+    return + gamma_s-discounted potential difference."""
+    grid = torch.zeros(40, 40, dtype=torch.bool)
+    grid[:, 30:] = True
+    kw = dict(robot_radius=1.0, step_size=2, max_range=10.0, goal_radius=1.0, max_steps=20)
+    plain, shaped = GridWorld(grid, GridParams(**kw)), GridWorld(grid, GridParams(**kw, shaping=0.5, shaping_gamma=0.9))
+    start, goal = torch.tensor([[10, 10], [27, 10], [10, 20]]), torch.tensor([[12, 10], [5, 5], [2, 2]])
+    a = torch.tensor([0, 0, 4])  # east to goal, east into wall, west
+    (s0, _), (t0, _) = plain.reset(3, None, start=start, goal=goal), shaped.reset(3, None, start=start, goal=goal)
+    s1, _, r, te, _ = plain.step(s0, a)
+    t1, _, rs, te_s, _ = shaped.step(t0, a)
+    d = lambda xy: [math.dist(p, q) for p, q in zip(xy.tolist(), goal.tolist())]  # noqa: E731
+    expected = [ri + 0.5 * (do - 0.9 * dn) for ri, do, dn in zip(r.tolist(), d(s0.xy), d(s1.xy))]
+    assert rs.tolist() == pytest.approx(expected, abs=1e-5) and torch.equal(te, te_s)
+    assert rs[0] > 0 > rs[1] and rs[2] != -1.0  # a goal stays positive, a collision negative
+    # telescoping over a walk west from (10, 20): sum gamma^t F_t = gamma^T Phi(s_T) - Phi(s_0), Phi = -c d
+    st, _ = shaped.reset(1, None, start=torch.tensor([[10, 20]]), goal=torch.tensor([[2, 2]]))
+    xs, total = [st.xy[0].tolist()], 0.0
+    for t in range(3):
+        st, _, rt, *_ = shaped.step(st, torch.tensor([4]))
+        xs.append(st.xy[0].tolist())
+        total += 0.9**t * (float(rt) + 1.0)  # the shaping part of the step reward
+    phi = lambda xy: -0.5 * math.dist(xy, (2, 2))  # noqa: E731
+    assert total == pytest.approx(0.9**3 * phi(xs[-1]) - phi(xs[0]), abs=1e-4)
+
+
+def test_shaping_errors():
+    for bad in (-0.1, float("nan"), float("inf"), True, "1"):
+        with pytest.raises(ValueError, match=f"shaping must be a finite number >= 0, got {bad!r}"):
+            GridParams(shaping=bad)
+    for bad in (0.0, 1.5, float("nan")):
+        with pytest.raises(ValueError, match="shaping_gamma must lie in"):
+            GridParams(shaping=0.1, shaping_gamma=bad)
+    with pytest.raises(ValueError, match="shaping needs the goal distance"):
+        GridParams(task="wander", shaping=0.1)
+    # too strong for the map: a collision's reward could turn positive (read as a success)
+    with pytest.raises(ValueError, match=r"shaping 30.0 .* too large for this map"):
+        GridWorld("sparse", GridParams(shaping=30.0))
+    with pytest.raises(ValueError, match=r"too large"):  # a goal's could turn negative
+        GridWorld("sparse", GridParams(shaping=5.0, goal_radius=25.0, shaping_gamma=1.0))
+    GridWorld("sparse", GridParams(shaping=1.0))  # the largest the examples use: fine
+
+
 def test_bad_starts_and_params_raise(world):
     with pytest.raises(ValueError, match="outside"):
         world.reset(1, None, start=torch.tensor([[500, 1]]))

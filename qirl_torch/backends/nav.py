@@ -31,7 +31,8 @@ class _NavJob(ctypes.Structure):
                 + [("n_edges", _i64), ("edges", _ptr), ("radix", _ptr), ("bearing_sectors", _i64),
                    ("range_states", _i64), ("n_dist_edges", _i64), ("dist_edges", _ptr), ("move_bins", _i64),
                    ("max_steps", _i64)]
-                + [(n, _f64) for n in ("step_reward", "goal_reward", "collision_reward", "survive_reward")]
+                + [(n, _f64) for n in ("step_reward", "goal_reward", "collision_reward", "survive_reward", "shaping",
+                                       "shaping_gamma")]
                 + [(n, _i64) for n in ("task", "M", "H", "W", "n_path", "n_free")]
                 + [(n, _ptr) for n in ("cspace", "range_table", "paths", "free_cells", "free_counts")]
                 + [(n, _f64) for n in ("goal_radius_sq", "min_goal_distance")]

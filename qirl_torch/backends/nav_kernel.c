@@ -27,6 +27,9 @@
  * ones, which round differently in about 5 % of float32 arguments (by one ulp): the corridor's poses
  * and ranges and the goal bearing agree with the torch envs to float rounding, and a discretised
  * state can differ where a value lies within an ulp of a bin edge (rare; tests/test_fast_env_path.py).
+ * The grid's shaping term (GridParams.shaping) takes libm's correctly rounded sqrtf of the integer
+ * squared goal distances; ATen's float32 sqrt is not always correctly rounded, so shaped rewards
+ * agree with the torch env to about 1e-5, not bit for bit.
  */
 
 #define NAV_MAX_SENSORS 64
@@ -48,9 +51,9 @@ enum { TASK_NAVIGATION = 0, TASK_WANDER = 1 };
     F(int64_t, n_ranges) F(int64_t, n_sectors) F(const uint8_t *, members) F(int64_t, n_edges)               \
     F(const float *, edges) F(const int64_t *, radix) F(int64_t, bearing_sectors) F(int64_t, range_states)   \
     F(int64_t, n_dist_edges) F(const float *, dist_edges) F(int64_t, move_bins)                              \
-    /* rewards, time limit */                                                                                \
+    /* rewards, time limit; the grid's potential-based shaping c, gamma_s (GridParams.shaping; c = 0: none) */ \
     F(int64_t, max_steps) F(double, step_reward) F(double, goal_reward) F(double, collision_reward)           \
-    F(double, survive_reward)                                                                                \
+    F(double, survive_reward) F(double, shaping) F(double, shaping_gamma)                                    \
     /* grid: task, maps [M, H, W] (cspace uint8), range tables [M, H, W, N] float32 (sensors last), paths   \
        [8, n_path, 2], free cells [M, n_free] (flat y W + x) and their counts [M] */                          \
     F(int64_t, task) F(int64_t, M) F(int64_t, H) F(int64_t, W) F(int64_t, n_path) F(int64_t, n_free)            \
@@ -165,6 +168,11 @@ static void grid_move(const NavJob *nv, int64_t b, int64_t a, float *reward, uin
         int64_t dx = ex - nv->goal[2 * b], dy = ey - nv->goal[2 * b + 1];
         reached = !collided && (float)(dx * dx + dy * dy) <= (float)nv->goal_radius_sq; /* compared in float32 */
         *reward = (float)(collided ? nv->collision_reward : (reached ? nv->goal_reward : nv->step_reward));
+        if (nv->shaping != 0.0) { /* F = c (d - gamma_s d') in float32, as GridWorld.step */
+            int64_t ox = x0 - nv->goal[2 * b], oy = y0 - nv->goal[2 * b + 1];
+            float d_old = sqrtf((float)(ox * ox + oy * oy)), d_new = sqrtf((float)(dx * dx + dy * dy));
+            *reward = *reward + (float)nv->shaping * (d_old - (float)nv->shaping_gamma * d_new);
+        }
     } else {
         *reward = (float)(collided ? nv->collision_reward : nv->survive_reward);
     }
