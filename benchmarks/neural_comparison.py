@@ -52,6 +52,7 @@ warnings.filterwarnings("ignore", category=DeprecationWarning)
 warnings.filterwarnings("ignore", category=FutureWarning)
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, os.path.join(ROOT, "examples"))
 
 
 # ------------------------------------------------------------------------------------------ envs
@@ -140,6 +141,8 @@ def train_dqn(env, frames, fpb, lr, hidden, seed):
     from torchrl.modules import EGreedyModule, QValueActor
     from torchrl.objectives import DQNLoss, SoftUpdate
 
+    from neural_cartpole import dqn_updates
+
     spec = env.observation_spec["observation"]
     A = env.action_spec.space.n
     qnet = QValueActor(mlp(spec, A, hidden), in_keys=["observation"], spec=env.action_spec_unbatched)
@@ -158,13 +161,7 @@ def train_dqn(env, frames, fpb, lr, hidden, seed):
         rb.extend(batch.reshape(-1))
         greedy.step(batch.numel())
         if len(rb) >= 512:
-            for _ in range(8):
-                out = loss(rb.sample())
-                opt.zero_grad()
-                out["loss"].backward()
-                nn.utils.clip_grad_norm_(loss.parameters(), 10.0)
-                opt.step()
-                updater.step()
+            dqn_updates(loss, opt, updater, rb, 8)
     coll.shutdown()
     return qnet, curve
 
