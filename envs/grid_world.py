@@ -24,11 +24,15 @@ apart places that read alike but were entered from different sides (``RangeDiscr
 With ``GridParams.shaping = c > 0`` the navigation reward gets potential-based shaping (Ng, Harada
 and Russell 1999) on the goal distance ``d`` (cells, robot centre to goal): the potential is
 ``Phi = -c d`` and each step adds ``F = gamma_s Phi(s') - Phi(s) = c (d - gamma_s d')`` with
-``gamma_s = shaping_gamma``. The potential is kept at terminal states (not set to 0), so a return
-changes by ``gamma_s^T Phi(s_T) - Phi(s_0)``: the start's term is the same for every policy, the
-goal's is at most ``c goal_radius``, and a collision costs ``c d`` more the farther from the goal it
-happens. A path that reaches the goal without collision is optimal in both tasks. The sign of a
-terminal reward is kept (checked in ``GridWorld``), so a success is still a positive termination.
+``gamma_s = shaping_gamma``. The potential is kept at terminal states (not set to 0). With
+``gamma_s`` equal to the learner's gamma this is Ng et al.'s form, which leaves the optimal policies
+unchanged; but then a loop ``A -> B -> A`` earns ``c (1 - gamma_s) (d_A + d_B)`` of shaping, more
+than its step costs far from the goal (at ``c = 1``, ``gamma_s = 0.99``: +4 per round trip at 300
+cells), and the greedy tables learned to loop (docs/results-navigation.md). The default
+``gamma_s = 1`` makes the shaping the distance gained, ``c (d - d')``: a loop earns nothing and an
+episode's shaping sums to ``c (d_0 - d_T)``; under the learner's discount it is not exactly
+potential-based, so it rewards approaching early. The sign of a terminal reward is kept (checked in
+``GridWorld``), so a success is still a positive termination.
 Episodes are truncated (not terminated) after ``max_steps`` steps.
 """
 
@@ -67,7 +71,7 @@ class GridParams:
     goal: tuple[int, int] | None = None  # a fixed goal cell (x, y), navigation only; None: sampled
     last_move: bool = False  # the previous move (0..7, -1 after a reset) as a last observation column
     shaping: float = 0.0  # navigation: potential-based shaping on the goal distance, cells^-1 (0: the paper's rewards)
-    shaping_gamma: float = 0.99  # the discount of the shaping term (the learner's gamma; the paper's 0.99)
+    shaping_gamma: float = 1.0  # gamma_s of the shaping term; 1: a loop earns nothing (see the module docstring)
 
     @property
     def goal_dim(self) -> int:

@@ -24,7 +24,8 @@ Parts (``--parts``):
 ``--distance-edges 25,50,...`` adds goal-distance bins to the navigation parts' states (without
 them, progress towards the goal through the open field changes no state); their files get the
 suffix ``_distN`` (N bins). ``--shaping C`` adds potential-based shaping on the goal distance to
-the training reward (``GridParams.shaping``: ``+ C (d - 0.99 d')``; suffix ``_shapeC``); success,
+the training reward (``GridParams.shaping``: ``+ C (d - d')``, the goal distance gained; suffix
+``_shapeC``; ``--shaping-gamma`` sets ``gamma_s`` in ``C (d - gamma_s d')``); success,
 collision and the evaluations are as without it.
 
 ``grid_navigation_<parts>.json`` goes to ``--out`` (default ``outputs/grid_navigation``), the
@@ -95,7 +96,7 @@ def make_runner(name, map_name, task, L, steps, args, disc, pair=None, env_seed=
     params = (GridParams(task="wander", max_steps=args.wander_limit, start=start) if task == "wander"
               else nav_params(args, start=start, goal=goal))
     env = GridNavEnv(L, map_name, params=params, seed=env_seed)
-    episodes = steps // 2 + 100 if task == "wander" else steps // 20 + 100
+    episodes = steps // 2 + 100 if task == "wander" else steps // 4 + 100  # the record's room
     return NavRunner(env, algorithm(name, disc.num_states), hyperparameters(name, L, args), episodes, disc)
 
 
@@ -105,7 +106,8 @@ def state_tag(args) -> str:
     with shaping C."""
     tag = f"_dist{len(args.distance_edges) + 1}" if args.distance_edges else ""
     return (tag + (f"_bear{args.bearings}" if args.bearings != 8 else "") + ("_move" if args.last_move else "")
-            + ("_es" if args.train_starts == "free" else "") + (f"_shape{args.shaping:g}" if args.shaping else ""))
+            + ("_es" if args.train_starts == "free" else "") + (f"_shape{args.shaping:g}" if args.shaping else "")
+            + (f"g{args.shaping_gamma:g}" if args.shaping and args.shaping_gamma != 1 else ""))
 
 
 def navigation_discretizer(args) -> RangeDiscretizer:
@@ -118,7 +120,7 @@ def navigation_discretizer(args) -> RangeDiscretizer:
 def nav_params(args, **kwargs) -> GridParams:
     """The navigation task's parameters: ``--nav-limit``, ``--last-move``, and ``kwargs``."""
     return GridParams(task="navigation", max_steps=args.nav_limit, last_move=args.last_move, shaping=args.shaping,
-                      **kwargs)
+                      shaping_gamma=args.shaping_gamma, **kwargs)
 
 
 # ------------------------------------------------------------------ greedy rollouts (torch env core)
@@ -593,8 +595,10 @@ def main(argv=None) -> list[str]:
                         help="fig7/random: the robot's previous move in the observation and the state (x 9 states; "
                              "GridParams(last_move=True))")
     parser.add_argument("--shaping", type=float, default=0.0,
-                        help="navigation: potential-based shaping on the goal distance, reward + C (d - 0.99 d') "
-                             "in training (GridParams.shaping; default 0, the paper's rewards)")
+                        help="navigation: shaping on the goal distance, reward + C (d - gamma_s d') in training "
+                             "(GridParams.shaping; default 0, the paper's rewards)")
+    parser.add_argument("--shaping-gamma", type=float, default=1.0,
+                        help="gamma_s of --shaping (GridParams.shaping_gamma; default 1: the distance gained)")
     parser.add_argument("--train-starts", choices=["fixed", "free"], default="fixed",
                         help="fig7: training episodes start at the fixed start (default) or at any free cell "
                              "(exploring starts; the goal stays fixed and the evaluations start at the fixed start)")
