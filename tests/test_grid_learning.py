@@ -1,4 +1,5 @@
-"""A short learning test: the default QiRL ("judged-action") learns obstacle avoidance on a small grid.
+"""Short learning tests: the default QiRL ("judged-action") learns obstacle avoidance on a small grid,
+and, with shaping, a fixed-goal navigation task.
 
 8 learners x 20 000 frames on a 160 x 120 generated map (NavRunner, wander task: +1 per step
 survived, -100 on a collision), 256 range states. Measured when written: the greedy policy survives
@@ -51,3 +52,39 @@ def test_default_qirl_learns_obstacle_avoidance_on_a_small_grid():
     untrained = greedy_survival(world, torch.zeros(L, disc.num_states, dtype=torch.int64), disc, 20, limit, seed=1)
     assert untrained < 0.2, untrained
     assert trained >= 0.8, trained
+
+
+def greedy_reaches_goal(world: GridWorld, greedy: torch.Tensor, disc: RangeDiscretizer, start, goal,
+                        max_steps: int) -> float:
+    """Share of learners (``greedy`` int64 ``[L, S]``) whose greedy policy reaches ``goal`` from ``start``."""
+    L = greedy.shape[0]
+    state, obs = world.reset(L, None, start=torch.tensor([start] * L), goal=torch.tensor([goal] * L))
+    alive, reached = torch.ones(L, dtype=torch.bool), torch.zeros(L, dtype=torch.bool)
+    for _ in range(max_steps):
+        state2, obs2, reward, term, _ = world.step(state, greedy[torch.arange(L), disc(obs)])
+        reached |= alive & term & (reward > 0)
+        alive &= ~term
+        state.xy = torch.where(alive[:, None], state2.xy, state.xy)
+        obs = torch.where(alive[:, None], obs2, obs)
+    return float(reached.double().mean())
+
+
+def test_shaping_lets_the_default_qirl_reach_a_fixed_goal_greedily():
+    """Fig. 7's setting in small (GridParams.shaping, docs/results-navigation.md): a fixed start and
+    goal 136 cells apart on the 160 x 120 map, 8 judged-action learners x 20 000 frames, eta 0.03,
+    goal-bearing and distance bins. Measured when written: with shaping 0.25 the greedy policy
+    reaches the goal for 8/8 learners (seeds 0-7, env seed 0; 7/8, 7/8, 8/8 for seeds 100-107,
+    200-207, 300-307 with env seed 1), without shaping for 0/8 (1/8, 0/8, 0/8)."""
+    torch.set_num_threads(1)
+    grid = generate_map("sparse", height=120, width=160, seed=0, num_obstacles=8)
+    disc = RangeDiscretizer(16, edges=(10.0,), bearing_sectors=8, distance_edges=(25.0, 50.0, 100.0))
+    start, goal, L, frames = (12, 60), (148, 60), 8, 20_000
+    reached = {}
+    for shaping in (0.0, 0.25):
+        params = dict(task="navigation", max_steps=300, start=start, goal=goal, shaping=shaping)
+        hp = Hyperparameters.create(L, eta=0.03, gamma=0.99, epsilon=0.1, seed=list(range(L)))
+        runner = NavRunner(GridNavEnv(L, grid, seed=0, **params), make_qirl(), hp, frames // 4 + 100, disc)
+        runner.run(max_steps=frames)
+        reached[shaping] = greedy_reaches_goal(GridWorld(grid, GridParams(**params)), runner.greedy_actions(), disc,
+                                               start, goal, 300)
+    assert reached[0.25] >= 0.75 and reached[0.0] <= 0.25, reached
