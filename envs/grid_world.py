@@ -26,7 +26,7 @@ and Russell 1999) on the goal distance ``d`` (cells, robot centre to goal): the 
 ``Phi = -c d`` and each step adds ``F = gamma_s Phi(s') - Phi(s) = c (d - gamma_s d')`` with
 ``gamma_s = shaping_gamma``. The potential is kept at terminal states (not set to 0). With
 ``gamma_s`` equal to the learner's gamma this is Ng et al.'s form, which leaves the optimal policies
-unchanged; but then a loop ``A -> B -> A`` earns ``c (1 - gamma_s) (d_A + d_B)`` of shaping, more
+unchanged (up to the terminal potential, which they set to 0); but then a loop ``A -> B -> A`` earns ``c (1 - gamma_s) (d_A + d_B)`` of shaping, more
 than its step costs far from the goal (at ``c = 1``, ``gamma_s = 0.99``: +4 per round trip at 300
 cells), and the greedy tables learned to loop (docs/results-navigation.md). The default
 ``gamma_s = 1`` makes the shaping the distance gained, ``c (d - d')``: a loop earns nothing and an
