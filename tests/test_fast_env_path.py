@@ -54,7 +54,7 @@ ENVS_DISTANCE = {
                                                    goal_radius=60.0, last_move=True, seed=seed),
                         RangeDiscretizer(16, edges=(10.0,), bearing_sectors=8, distance_edges=(100.0, 200.0),
                                          move_column=19)),
-    # potential-based shaping on the goal distance (GridParams.shaping): the rewards equal bit for bit
+    # shaping on the goal distance (GridParams.shaping): the rewards agree to 1e-4 (ATen's sqrt rounds differently)
     "navigation-shaping": (lambda B, seed: GridNavEnv(B, task="navigation", max_steps=30, min_goal_distance=0.0,
                                                       goal_radius=60.0, shaping=0.25, seed=seed), NAV_DIST),
     "wander-move": (lambda B, seed: GridNavEnv(B, maps="clustered", task="wander", max_steps=40, last_move=True,

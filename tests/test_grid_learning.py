@@ -17,19 +17,28 @@ from qirl_torch.configs import make_qirl
 from qirl_torch.nav_runner import NavRunner
 
 
+def follow_greedy(world: GridWorld, greedy: torch.Tensor, disc: RangeDiscretizer, learner: torch.Tensor,
+                  state, obs: torch.Tensor, max_steps: int):
+    """Robots ``n`` follow their learner's greedy table ``greedy[learner[n]]`` (int64 ``[L, S]``) from
+    ``state``/``obs`` for ``max_steps`` steps; a robot stops when its episode terminates. Returns
+    ``(alive, reached)``, bool ``[N]``: never terminated, and terminated with a positive reward (the goal)."""
+    alive, reached = torch.ones(learner.shape[0], dtype=torch.bool), torch.zeros(learner.shape[0], dtype=torch.bool)
+    for _ in range(max_steps):
+        state2, obs2, reward, term, _ = world.step(state, greedy[learner, disc(obs)])
+        reached |= alive & term & (reward > 0)
+        alive &= ~term
+        state.xy = torch.where(alive[:, None], state2.xy, state.xy)
+        obs = torch.where(alive[:, None], obs2, obs)
+    return alive, reached
+
+
 def greedy_survival(world: GridWorld, greedy: torch.Tensor, disc: RangeDiscretizer, starts_per_learner: int,
                     max_steps: int, seed: int) -> float:
     """Share of robots (``starts_per_learner`` random starts per learner of ``greedy`` int64
     ``[L, S]``) that follow their learner's greedy action for ``max_steps`` steps without colliding."""
-    L = greedy.shape[0]
-    learner = torch.arange(L).repeat_interleave(starts_per_learner)
+    learner = torch.arange(greedy.shape[0]).repeat_interleave(starts_per_learner)
     state, obs = world.reset(learner.shape[0], torch.Generator().manual_seed(seed))
-    alive = torch.ones(learner.shape[0], dtype=torch.bool)
-    for _ in range(max_steps):
-        state2, obs2, _, term, _ = world.step(state, greedy[learner, disc(obs)])
-        state.xy = torch.where(alive[:, None], state2.xy, state.xy)
-        obs = torch.where(alive[:, None], obs2, obs)
-        alive &= ~term
+    alive, _ = follow_greedy(world, greedy, disc, learner, state, obs, max_steps)
     return float(alive.double().mean())
 
 
@@ -59,13 +68,7 @@ def greedy_reaches_goal(world: GridWorld, greedy: torch.Tensor, disc: RangeDiscr
     """Share of learners (``greedy`` int64 ``[L, S]``) whose greedy policy reaches ``goal`` from ``start``."""
     L = greedy.shape[0]
     state, obs = world.reset(L, None, start=torch.tensor([start] * L), goal=torch.tensor([goal] * L))
-    alive, reached = torch.ones(L, dtype=torch.bool), torch.zeros(L, dtype=torch.bool)
-    for _ in range(max_steps):
-        state2, obs2, reward, term, _ = world.step(state, greedy[torch.arange(L), disc(obs)])
-        reached |= alive & term & (reward > 0)
-        alive &= ~term
-        state.xy = torch.where(alive[:, None], state2.xy, state.xy)
-        obs = torch.where(alive[:, None], obs2, obs)
+    _, reached = follow_greedy(world, greedy, disc, torch.arange(L), state, obs, max_steps)
     return float(reached.double().mean())
 
 
