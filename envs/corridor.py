@@ -5,7 +5,9 @@ corridor along +x with rooms on both sides, each opening on the corridor through
 two-wheel differential-drive robot (MT-R: base diameter 0.5 m, max speed 2.5 m/s) starts at the
 west end of the corridor and must enter the target room. Reward -1 per step, +100 when the whole
 robot disc is inside the target room, -100 when the disc touches a wall (the paper's values); the
-episode is truncated after ``max_steps``.
+episode is truncated after ``max_steps``. With ``CorridorParams.shaping = c > 0`` each step adds
+``c (d - gamma_s d')``, ``d`` the true distance from the robot to the target room's centre in metres
+(potential-based shaping, envs/shaping.py; ``c = 0``, the default, is the paper's reward).
 
 Sensors: six ultrasonic (0.2-7 m) + infrared (0.08-0.8 m) pairs on the base rim, pointing at
 ``SENSOR_ANGLES_DEG`` (front, front-left, left, rear, right, front-right; Fig. 8 is not in the text,
@@ -29,6 +31,7 @@ from dataclasses import dataclass
 import torch
 
 from .sensors import INFRARED, ULTRASONIC, RangeSensorModel, fuse_pair, point_segment_distance, ray_segment_distance
+from .shaping import check_shaping_params, check_terminal_signs, goal_distance, shaped_reward
 
 SENSOR_ANGLES_DEG = (0.0, 45.0, 90.0, 180.0, -90.0, -45.0)
 
@@ -152,8 +155,11 @@ class CorridorParams:
     step_reward: float = -1.0
     goal_reward: float = 100.0
     collision_reward: float = -100.0
+    shaping: float = 0.0  # potential-based shaping on the room-centre distance, m^-1 (0: the paper's rewards)
+    shaping_gamma: float = 1.0  # gamma_s of the shaping term; 1: the distance gained (envs/shaping.py)
 
     def __post_init__(self):
+        check_shaping_params(self.shaping, self.shaping_gamma)
         if not (self.robot_radius > 0 and self.wheel_base > 0 and self.dt > 0 and self.max_wheel_speed > 0):
             raise ValueError("robot_radius, wheel_base, dt and max_wheel_speed must be > 0")
         if not self.commands:
@@ -214,6 +220,11 @@ class Corridor:
         n_r = self.num_pairs * (3 if p.raw_pairs else 1)
         self.obs_low = torch.tensor([0.0] * n_r + [-1.0, -1.0, 0.0], **f32)
         self.obs_high = torch.tensor([p.ultrasonic.max_range] * n_r + [1.0, 1.0, 2 * diag], **f32)
+        if p.shaping:  # in the room the disc centre lies in the room shrunk by the radius; a step is one arc
+            rx0, ry0, rx1, ry1 = self.plan.target_rect.tolist()
+            corner = math.hypot(max(0.0, (rx1 - rx0) / 2 - p.robot_radius), max(0.0, (ry1 - ry0) / 2 - p.robot_radius))
+            check_terminal_signs(p.shaping, p.shaping_gamma, p.goal_reward, p.collision_reward, corner,
+                                 max(abs(v) for v, _ in p.commands) * p.dt, diag, "this floor plan")
 
     # ------------------------------------------------------------------ sensing
     def true_ranges(self, pose: torch.Tensor) -> torch.Tensor:
@@ -299,6 +310,9 @@ class Corridor:
         new = CorridorState(pose, odom, t)
         reached = ~collided & self.in_target(pose)
         reward = torch.where(collided, p.collision_reward, torch.where(reached, p.goal_reward, p.step_reward))
+        if p.shaping:  # F = c (d - gamma_s d'), d: the true distance to the room's centre (envs/shaping.py)
+            (ox, oy), (nx, ny) = (self.goal_xy - state.pose[:, :2]).unbind(-1), (self.goal_xy - pose[:, :2]).unbind(-1)
+            reward = shaped_reward(reward, p.shaping, p.shaping_gamma, goal_distance(ox, oy), goal_distance(nx, ny))
         terminated = collided | reached
         truncated = ~terminated & (t >= p.max_steps)
         return new, self.observe(new, generator), reward.to(torch.float32), terminated, truncated

@@ -46,6 +46,7 @@ import torch
 
 from .maps import inflate, resolve_map
 from .sensors import range_tables, read_ranges
+from .shaping import check_shaping_params, check_terminal_signs, goal_distance, shaped_reward
 
 TASKS = ("navigation", "wander")
 
@@ -102,14 +103,9 @@ class GridParams:
             raise ValueError(f"last_move must be a bool, got {self.last_move!r}")
         if self.task not in TASKS:
             raise ValueError(f"task must be one of {TASKS}, got {self.task!r}")
-        if isinstance(self.shaping, bool) or not isinstance(self.shaping, (int, float)) or not (
-                math.isfinite(self.shaping) and self.shaping >= 0):
-            raise ValueError(f"shaping must be a finite number >= 0, got {self.shaping!r}")
+        check_shaping_params(self.shaping, self.shaping_gamma)
         if self.shaping and self.task != "navigation":
             raise ValueError(f"shaping needs the goal distance: task 'navigation', not {self.task!r}")
-        if isinstance(self.shaping_gamma, bool) or not isinstance(self.shaping_gamma, (int, float)) or not (
-                0 < self.shaping_gamma <= 1):
-            raise ValueError(f"shaping_gamma must lie in (0, 1], got {self.shaping_gamma!r}")
         for name in ("robot_radius",):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
@@ -220,8 +216,9 @@ class GridWorld:
         lo = [0.0] * params.num_sensors + ([-1.0, -1.0, 0.0] if self.goal_dim else [])
         if params.last_move:
             lo, hi = lo + [-1.0], hi + [float(self.num_actions - 1)]
-        if params.shaping:
-            self._check_shaping(params, diag)
+        if params.shaping:  # a step moves at most sqrt(2) step_size cells; a goal lies within goal_radius
+            check_terminal_signs(params.shaping, params.shaping_gamma, params.goal_reward, params.collision_reward,
+                                 params.goal_radius, math.sqrt(2) * params.step_size, diag, "this map")
         #: column of the previous move in the observation (None without ``params.last_move``)
         self.move_column = params.move_column
         self.obs_low = torch.tensor(lo, dtype=torch.float32, device=self.device)
@@ -340,9 +337,9 @@ class GridWorld:
             d2 = (end - state.goal).square().sum(-1)
             reached = ~collided & (d2 <= p.goal_radius**2)
             reward = torch.where(collided, p.collision_reward, torch.where(reached, p.goal_reward, p.step_reward))
-            if p.shaping:  # F = c (d - gamma_s d'), float32 (distances exact: integer squares < 2^24)
-                d_old = (state.xy - state.goal).square().sum(-1).to(torch.float32).sqrt()
-                reward = reward.to(torch.float32) + p.shaping * (d_old - p.shaping_gamma * d2.to(torch.float32).sqrt())
+            if p.shaping:  # F = c (d - gamma_s d'), float32 (the squares are exact: integers < 2^24)
+                (ox, oy), (nx, ny) = (state.xy - state.goal).unbind(-1), (end - state.goal).unbind(-1)
+                reward = shaped_reward(reward, p.shaping, p.shaping_gamma, goal_distance(ox, oy), goal_distance(nx, ny))
         else:
             reached = torch.zeros_like(collided)
             reward = torch.where(collided, p.collision_reward, p.survive_reward)
@@ -351,16 +348,6 @@ class GridWorld:
         return new, self.observe(new), reward.to(torch.float32), terminated, truncated
 
     # ------------------------------------------------------------------ checks
-    def _check_shaping(self, p: GridParams, diag: float) -> None:
-        """The shaping term must not flip a terminal reward's sign: a goal stays positive (its
-        ``F >= -c gamma_s goal_radius``), a collision negative (``F <= c (sqrt 2 step + (1 - gamma_s) diag)``)."""
-        worst_goal = p.goal_reward - p.shaping * p.shaping_gamma * p.goal_radius
-        worst_collision = p.collision_reward + p.shaping * (math.sqrt(2) * p.step_size + (1 - p.shaping_gamma) * diag)
-        if not (worst_goal > 0 and worst_collision < 0):
-            raise ValueError(f"shaping {p.shaping} (shaping_gamma {p.shaping_gamma}) is too large for this map: a goal "
-                             f"reward could fall to {worst_goal:.3g} and a collision's rise to {worst_collision:.3g}; a "
-                             "success must stay a positive termination and a collision a negative one")
-
     def _check_index(self, x, name, shape, upper):
         if not isinstance(x, torch.Tensor) or x.dtype not in (torch.int64, torch.int32):
             raise TypeError(f"{name} must be an int64 tensor, got {getattr(x, 'dtype', type(x).__name__)}")

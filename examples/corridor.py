@@ -15,7 +15,9 @@ most probable action; Q-learning: argmax Q) is evaluated on ``--eval-episodes`` 
 (first episode of one robot each, own env seed; ``--final-episodes`` at the last): success (in the room), collision, timeout.
 ``--noise`` scales both sensors' noise (sigma_abs, sigma_rel, dropout) by the given factors.
 ``--train-starts corridor`` starts the training episodes anywhere along the corridor (exploring
-starts, not the paper's protocol; evaluation stays at the paper's start). ``--merge A.json B.json``
+starts, not the paper's protocol; evaluation stays at the paper's start). ``--shaping C`` adds
+shaping on the distance to the room's centre to the training reward (``CorridorParams.shaping``:
+``+ C (d - d')``, the distance gained in metres; suffix ``_shapeC``). ``--merge A.json B.json``
 only redraws one curves figure from runs at the same frames (e.g. one process per method).
 
 Writes, under ``--out`` (default ``outputs/corridor``; PNGs under ``--figures``, default ``--out``),
@@ -185,6 +187,11 @@ def main(argv=None) -> list[str]:
     parser.add_argument("--temperature", type=float, default=1.0, help="Boltzmann temperature")
     parser.add_argument("--max-steps", type=int, default=400, help="episode time limit")
     parser.add_argument("--collision-reward", type=float, default=-100.0, help="paper: -100")
+    parser.add_argument("--shaping", type=float, default=0.0,
+                        help="shaping on the room-centre distance in training, reward + C (d - gamma_s d'), d in metres "
+                             "(CorridorParams.shaping; default 0, the paper's rewards); evaluation counts success and collision only")
+    parser.add_argument("--shaping-gamma", type=float, default=1.0,
+                        help="gamma_s of --shaping (CorridorParams.shaping_gamma; default 1: the distance gained)")
     parser.add_argument("--train-starts", choices=("start", "corridor"), default="start",
                         help="training episodes start at the paper's start (default) or anywhere along the corridor "
                              "(x 1-14 m, any heading: exploring starts); evaluation always from the paper's start")
@@ -221,14 +228,16 @@ def main(argv=None) -> list[str]:
         params = corridor_params(noise, args.max_steps, args.collision_reward)
         tag = (f"corridor_room{args.room}_noise{noise:g}" + ("" if args.collision_reward == -100 else f"_coll{-args.collision_reward:g}")
                + (f"_dist{len(args.distance_edges) + 1}" if args.distance_edges else ""))
-        train_plan, train_params = plan, params
+        train_plan, train_params = plan, dataclasses.replace(params, shaping=args.shaping, shaping_gamma=args.shaping_gamma)
+        if args.shaping:
+            tag += f"_shape{args.shaping:g}" + (f"g{args.shaping_gamma:g}" if args.shaping_gamma != 1 else "")
         if args.train_starts == "corridor":  # exploring starts: uniform x in [1, 14] m, y 1 +- 0.3 m, any heading
             train_plan = dataclasses.replace(plan, start=(7.5, plan.start[1], 0.0))
             train_params = dataclasses.replace(params, start_jitter=(6.5, 0.3, math.pi))
             tag += "_corridorstarts"
         out = {"command": "python examples/corridor.py " + " ".join(os.sys.argv[1:] if argv is None else argv), "room": args.room, "noise": noise,
                "learners": L, "robots_per_learner": R, "frames": frames, "states": S, "machine": platform.processor() or platform.machine(),
-               "torch": torch.__version__, "methods": {}}
+               "torch": torch.__version__, "shaping": args.shaping, "shaping_gamma": args.shaping_gamma, "methods": {}}
         for name in args.methods:
             t0 = time.perf_counter()
             extra = {} if name.startswith("q-") else config_hyperparameters(name)  # k, phases; --epsilon wins

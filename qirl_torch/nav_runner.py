@@ -219,7 +219,7 @@ class NavRunner:
                        move_bins=d.move_bins,
                        step_reward=float(p.step_reward), goal_reward=float(p.goal_reward),
                        collision_reward=float(p.collision_reward),
-                       shaping=float(getattr(p, "shaping", 0.0)), shaping_gamma=float(getattr(p, "shaping_gamma", 1.0)))
+                       shaping=float(p.shaping), shaping_gamma=float(p.shaping_gamma))
         tensors = dict(members=c(d.members, u8), edges=c(d.edges, f32), radix=c(d._radix, i64),
                        dist_edges=None if d.distance_edges is None else c(d.distance_edges, f32))
         if self.grid:

@@ -119,6 +119,50 @@ def test_collision_goal_and_truncation():
     assert tr.item() and not te.item() and r.item() == -1.0
 
 
+def test_shaping_is_the_room_distance_gained():
+    """CorridorParams.shaping: reward + c (d - gamma_s d') (d: true distance to the target room's
+    centre before the step, d': after), every branch (step, turn on the spot, goal, collision) by
+    hand; the shaped return of a drive telescopes to the paper's return + c (d_0 - d_T)."""
+    kw = dict(max_steps=50)
+    plain, shaped = Corridor(params=noiseless(**kw)), Corridor(params=noiseless(**kw, shaping=2.0, shaping_gamma=0.9))
+    tx = float(plain.goal_xy[0])
+    # north wall ahead; the room's doorway, facing in; turning on the spot; driving east
+    start = torch.tensor([[3.5, 1.6, math.pi / 2], [tx, 2.6, math.pi / 2], [3.5, 1.0, 0.0], [5.0, 1.0, 0.0]])
+    a = torch.tensor([0, 0, 3, 0])
+    (s0, _), (t0, _) = plain.reset(4, None, start=start), shaped.reset(4, None, start=start)
+    s1, _, r, te, _ = plain.step(s0, a)
+    t1, _, rs, te_s, _ = shaped.step(t0, a)
+    goal = plain.goal_xy.tolist()
+    d = lambda pose: [math.dist(p[:2], goal) for p in pose.tolist()]  # noqa: E731
+    expected = [ri + 2.0 * (do - 0.9 * dn) for ri, do, dn in zip(r.tolist(), d(s0.pose), d(s1.pose))]
+    assert rs.tolist() == pytest.approx(expected, abs=1e-4) and torch.equal(te, te_s)
+    assert te.tolist() == [True, True, False, False] and r.tolist() == [-100.0, 100.0, -1.0, -1.0]
+    assert rs[0] < 0 < rs[1] and rs[3] > -1.0  # a collision stays negative, a goal positive; driving east pays
+    # gamma_s = 1: the shaping of a drive east sums to c (d_0 - d_T), whatever the path
+    flat = Corridor(params=noiseless(**kw, shaping=2.0))
+    st, _ = flat.reset(1, None, start=torch.tensor([[2.0, 1.0, 0.0]]))
+    d0, total = d(st.pose)[0], 0.0
+    for action in (0, 0, 1, 2, 3, 0):
+        st, _, rt, *_ = flat.step(st, torch.tensor([action]))
+        total += float(rt) + 1.0
+    assert total == pytest.approx(2.0 * (d0 - d(st.pose)[0]), abs=1e-4)
+
+
+def test_shaping_errors():
+    for bad in (-0.1, float("nan"), float("inf"), True, "1"):
+        with pytest.raises(ValueError, match=f"shaping must be a finite number >= 0, got {bad!r}"):
+            CorridorParams(shaping=bad)
+    for bad in (0.0, 1.5, float("nan")):
+        with pytest.raises(ValueError, match="shaping_gamma must lie in"):
+            CorridorParams(shaping=0.1, shaping_gamma=bad)
+    # too strong for the floor plan: a collision's reward could turn positive (read as a success)
+    with pytest.raises(ValueError, match=r"shaping 500.0 .* too large for this floor plan"):
+        Corridor(params=CorridorParams(shaping=500.0))
+    with pytest.raises(ValueError, match=r"too large"):  # a goal's could turn negative (d' up to 2.5 m in the room)
+        Corridor(params=CorridorParams(shaping=45.0, goal_reward=100.0, collision_reward=-1000.0))
+    Corridor(params=CorridorParams(shaping=10.0))  # far above what the examples use: fine
+
+
 def test_odometry_noise_and_determinism():
     c = Corridor(params=CorridorParams(odometry_noise=0.05))
     runs = []

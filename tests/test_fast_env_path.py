@@ -59,7 +59,11 @@ ENVS_DISTANCE = {
                                                       goal_radius=60.0, shaping=0.25, seed=seed), NAV_DIST),
     "wander-move": (lambda B, seed: GridNavEnv(B, maps="clustered", task="wander", max_steps=40, last_move=True,
                                                seed=seed), RangeDiscretizer(16, edges=(10.0,), move_column=16)),
+    # shaping on the room-centre distance (CorridorParams.shaping), gamma_s < 1 so that turns on the spot shape too
+    "corridor-shaping": (lambda B, seed: CorridorEnv(B, max_steps=60, shaping=2.0, shaping_gamma=0.9, seed=seed),
+                         CORRIDOR_DIST),
 }
+SHAPED = ("navigation-shaping", "corridor-shaping")  # rewards to 1e-4: ATen's float32 sqrt rounds differently
 
 
 def algorithm(name, S, A):
@@ -85,7 +89,7 @@ def test_matches_env_runner_step_by_step(env_name, alg):
         seen.append(a["state"])
         rewards_seen.append(a["reward"])
         for key in ("state", "action", "reward", "terminated", "truncated", "next_state"):
-            if key == "reward" and env_name == "navigation-shaping":
+            if key == "reward" and env_name in SHAPED:
                 # the shaping's square roots: ATen's float32 sqrt is not always correctly rounded here
                 # (MKL), libm's sqrtf is; the distances differ by at most an ulp
                 torch.testing.assert_close(a[key], b[key], rtol=0, atol=1e-4)
@@ -100,13 +104,13 @@ def test_matches_env_runner_step_by_step(env_name, alg):
         assert bool((oracle.env.state.goal == torch.tensor([300, 150])).all())
     if disc.distance_edges is not None:  # the robots crossed distance edges
         assert disc.decode_distance(torch.cat(seen)).unique().numel() > 1
-    if env_name == "navigation-shaping":  # shaped: step rewards other than -1, goals and collisions kept their sign
+    if env_name in SHAPED:  # shaped: step rewards other than -1, collisions kept their sign (goals: above)
         rewards = torch.cat([r.reshape(-1) for r in rewards_seen])
-        assert bool((rewards != -1).all()) and bool(ra.success.any()) and bool((ra.terminated & ~ra.success).any())
+        assert bool((rewards != -1).all()) and bool((ra.terminated & ~ra.success).any())
     if disc.move_column is not None:  # every move bin, "none" (after a reset) included, was entered
         assert disc.decode_move(torch.cat(seen)).unique().numel() == 9
     for key in ("steps", "returns", "success", "terminated", "episodes_done"):
-        if key == "returns" and env_name == "navigation-shaping":
+        if key == "returns" and env_name in SHAPED:
             torch.testing.assert_close(ra.returns, rb.returns, rtol=0, atol=1e-3)
             continue
         assert torch.equal(getattr(ra, key), getattr(rb, key)), key

@@ -27,9 +27,9 @@
  * ones, which round differently in about 5 % of float32 arguments (by one ulp): the corridor's poses
  * and ranges and the goal bearing agree with the torch envs to float rounding, and a discretised
  * state can differ where a value lies within an ulp of a bin edge (rare; tests/test_fast_env_path.py).
- * The grid's shaping term (GridParams.shaping) takes libm's correctly rounded sqrtf of the integer
- * squared goal distances; ATen's float32 sqrt is not always correctly rounded, so shaped rewards
- * agree with the torch env to about 1e-5, not bit for bit.
+ * The shaping term (GridParams / CorridorParams.shaping, envs/shaping.py) takes libm's correctly
+ * rounded sqrtf of the squared goal distances; ATen's float32 sqrt is not always correctly rounded,
+ * so shaped rewards agree with the torch envs to about 1e-5, not bit for bit.
  */
 
 #define NAV_MAX_SENSORS 64
@@ -51,7 +51,7 @@ enum { TASK_NAVIGATION = 0, TASK_WANDER = 1 };
     F(int64_t, n_ranges) F(int64_t, n_sectors) F(const uint8_t *, members) F(int64_t, n_edges)               \
     F(const float *, edges) F(const int64_t *, radix) F(int64_t, bearing_sectors) F(int64_t, range_states)   \
     F(int64_t, n_dist_edges) F(const float *, dist_edges) F(int64_t, move_bins)                              \
-    /* rewards, time limit; the grid's potential-based shaping c, gamma_s (GridParams.shaping; c = 0: none) */ \
+    /* rewards, time limit; potential-based shaping c, gamma_s (Grid/CorridorParams.shaping; 0: none) */  \
     F(int64_t, max_steps) F(double, step_reward) F(double, goal_reward) F(double, collision_reward)           \
     F(double, survive_reward) F(double, shaping) F(double, shaping_gamma)                                    \
     /* grid: task, maps [M, H, W] (cspace uint8), range tables [M, H, W, N] float32 (sensors last), paths   \
@@ -307,12 +307,19 @@ static int64_t corridor_step(const NavJob *nv, int64_t b, int64_t a, float *rewa
         vo = (left + right) / 2.0f, omo = (right - left) / wb;
     }
     float new_odom[3];
+    const float old_x = pose[0], old_y = pose[1];
     diff_drive(odom, vo, omo, dt * (float)(idx + 1) / (float)n, new_odom);
     for (int i = 0; i < 3; i++) pose[i] = poses[idx][i], odom[i] = new_odom[i];
     int64_t t = ++nv->t[b];
     const float *tg = nv->target; /* in_target: the whole disc inside the target room */
     int64_t reached = !collided && pose[0] >= tg[0] && pose[0] <= tg[1] && pose[1] >= tg[2] && pose[1] <= tg[3];
     *reward = (float)(collided ? nv->collision_reward : (reached ? nv->goal_reward : nv->step_reward));
+    if (nv->shaping != 0.0) { /* F = c (d - gamma_s d'), d the true distance to the room's centre, as Corridor.step */
+        float ox = nv->goal_xy[0] - old_x, oy = nv->goal_xy[1] - old_y;
+        float nx = nv->goal_xy[0] - pose[0], ny = nv->goal_xy[1] - pose[1];
+        float d_old = sqrtf(ox * ox + oy * oy), d_new = sqrtf(nx * nx + ny * ny);
+        *reward = *reward + (float)nv->shaping * (d_old - (float)nv->shaping_gamma * d_new);
+    }
     *term = collided || reached;
     *trunc = !*term && t >= nv->max_steps;
     return corridor_observe(nv, b);
