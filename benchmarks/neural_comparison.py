@@ -60,17 +60,12 @@ def make_env(name: str, batch: int, seed: int, noise: float = 1.0):
     """``corridor``: target room north 0 (door 1 m east of the start), ``max_steps`` 100;
     ``grid``: sparse map, start-goal distance >= 60 cells, ``max_steps`` 150. ``noise`` scales the
     corridor's sensor noise (sigma_abs, sigma_rel, dropout of both sensors; 1 = the defaults)."""
-    import dataclasses
 
     from qirl_envs import INFRARED, ULTRASONIC, CorridorEnv, GridNavEnv, office_floor_plan
 
     if name == "corridor":
-        us = dataclasses.replace(ULTRASONIC, sigma_abs=ULTRASONIC.sigma_abs * noise,
-                                 sigma_rel=ULTRASONIC.sigma_rel * noise, dropout=min(0.5, ULTRASONIC.dropout * noise))
-        ir = dataclasses.replace(INFRARED, sigma_abs=INFRARED.sigma_abs * noise,
-                                 sigma_rel=INFRARED.sigma_rel * noise, dropout=min(0.5, INFRARED.dropout * noise))
         return CorridorEnv(batch, plan=office_floor_plan(target_room=("north", 0)), max_steps=100,
-                           ultrasonic=us, infrared=ir, seed=seed)
+                           ultrasonic=ULTRASONIC.scaled(noise), infrared=INFRARED.scaled(noise), seed=seed)
     if name == "grid":
         return GridNavEnv(batch, maps="sparse", min_goal_distance=60.0, max_steps=150, seed=seed)
     raise ValueError(f"unknown env {name!r}")

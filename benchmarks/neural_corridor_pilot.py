@@ -52,22 +52,26 @@ def orthogonal_init_(mlp: torch.nn.Module, out_gain: float) -> torch.nn.Module:
     return mlp
 
 
-def make_task(task: str, batch: int, seed: int):
-    """The env of a ``--task`` name (see the module docstring)."""
+def make_task(task: str, batch: int, seed: int, noise: float = 1.0):
+    """The env of a ``--task`` name (see the module docstring); ``noise`` scales the corridor's
+    sensor noise (``RangeSensorModel.scaled``; the grid world has none)."""
     import neural_comparison as nc
-    from qirl_envs import CorridorEnv, GridNavEnv, office_floor_plan
+    from qirl_envs import INFRARED, ULTRASONIC, CorridorEnv, GridNavEnv, office_floor_plan
 
     if task == "corridor":
-        return nc.make_env("corridor", batch, seed)
+        return nc.make_env("corridor", batch, seed, noise)
+    sensors = dict(ultrasonic=ULTRASONIC.scaled(noise), infrared=INFRARED.scaled(noise))
     if task in ("corridor-room3", "corridor-room3-es"):
-        return CorridorEnv(batch, plan=office_floor_plan(target_room=("north", 3)), max_steps=400, seed=seed)
+        return CorridorEnv(batch, plan=office_floor_plan(target_room=("north", 3)), max_steps=400, seed=seed, **sensors)
     if task == "corridor-room3-es-train":  # exploring starts (examples/corridor.py --train-starts corridor)
         import dataclasses
         import math
 
         plan = office_floor_plan(target_room=("north", 3))
         plan = dataclasses.replace(plan, start=(7.5, plan.start[1], 0.0))
-        return CorridorEnv(batch, plan=plan, max_steps=400, start_jitter=(6.5, 0.3, math.pi), seed=seed)
+        return CorridorEnv(batch, plan=plan, max_steps=400, start_jitter=(6.5, 0.3, math.pi), seed=seed, **sensors)
+    if noise != 1.0:
+        raise ValueError(f"the grid world has no sensor noise; --noise {noise} applies to the corridor tasks only")
     m, _, variant = task.removeprefix("grid-").partition("-")
     if task.startswith("grid-") and m in ("sparse", "clustered") and variant in ("", "es", "es-train"):
         from grid_navigation import PAIRS
@@ -124,12 +128,12 @@ def train_dqn(env, qnet, frames: int, s: dict, callback) -> None:
 
 def run(method: str, seed: int, frames: int, task: str = "corridor", reward_scale: float = 1.0,
         entropy: float | None = None, eval_every: int = 0, kappa_max: float | None = None,
-        lr: float | None = None) -> dict:
+        lr: float | None = None, noise: float = 1.0) -> dict:
     """One training run and its evaluation. ``reward_scale`` multiplies the training rewards
     (TorchRL's ``RewardScaling``; the evaluation envs are unscaled), ``entropy`` overrides the
     entropy coefficient of every method but dqn (qirl: ``AmplificationLoss(entropy_coef=)``),
     ``kappa_max`` qirl's largest amplification step (default 0.95), ``lr`` the learning rate of any
-    method (default: SETTINGS).
+    method (default: SETTINGS), ``noise`` the corridor's sensor noise factor (training and evaluation).
     ``eval_every`` > 0: also the greedy success of the same 32
     evaluation robots each time the frames pass a multiple of it (the learning curve, ``curve``:
     ``[frames, success, collision]`` rows). A greedy evaluation draws no random numbers and uses
@@ -141,7 +145,7 @@ def run(method: str, seed: int, frames: int, task: str = "corridor", reward_scal
     from torchrl.objectives import ClipPPOLoss
 
     torch.manual_seed(seed)
-    env = make_task(task + "-train" if task.endswith("-es") else task, 16, seed)
+    env = make_task(task + "-train" if task.endswith("-es") else task, 16, seed, noise)
     if reward_scale != 1.0:
         from torchrl.envs import RewardScaling, TransformedEnv
 
@@ -174,7 +178,7 @@ def run(method: str, seed: int, frames: int, task: str = "corridor", reward_scal
         frames_done = (step + 1) * batch.numel()
         if eval_every > 0 and frames_done // eval_every > (frames_done - batch.numel()) // eval_every:
             t = time.time()
-            ev = qn.evaluate_policy(make_task(task, 32, 10_000 + seed), actor)
+            ev = qn.evaluate_policy(make_task(task, 32, 10_000 + seed, noise), actor)
             curve.append([frames_done, float(ev["success"].float().mean()), float(ev["collision"].float().mean())])
             eval_s += time.time() - t
 
@@ -194,9 +198,10 @@ def run(method: str, seed: int, frames: int, task: str = "corridor", reward_scal
                            generator=torch.Generator().manual_seed(seed), callback=checkpoint)
     train_s = time.time() - t0 - eval_s
 
-    ev = qn.evaluate_policy(make_task(task, 32, 10_000 + seed), actor)
-    ev_s = qn.evaluate_policy(make_task(task, 32, 20_000 + seed), actor, mode=InteractionType.RANDOM)
+    ev = qn.evaluate_policy(make_task(task, 32, 10_000 + seed, noise), actor)
+    ev_s = qn.evaluate_policy(make_task(task, 32, 20_000 + seed, noise), actor, mode=InteractionType.RANDOM)
     return {"task": task, "method": method, "seed": seed, "frames": frames, "setting": s, "reward_scale": reward_scale,
+            **({"noise": noise} if noise != 1.0 else {}),
             "train_s": train_s,
             "success": float(ev["success"].float().mean()), "collision": float(ev["collision"].float().mean()),
             "sampled_success": float(ev_s["success"].float().mean()),
@@ -216,6 +221,8 @@ def main(argv=None) -> None:
                    help="entropy coefficient of qirl / ppo / amp-ppo (default: theirs, 0 for qirl and ppo)")
     p.add_argument("--kappa-max", type=float, default=None, help="qirl's kappa_max (default 0.95)")
     p.add_argument("--lr", type=float, default=None, help="learning rate of every method (default: SETTINGS)")
+    p.add_argument("--noise", type=float, default=1.0,
+                   help="sensor-noise factor of the corridor tasks, training and evaluation (default 1; 0 noiseless)")
     p.add_argument("--eval-every", type=int, default=0,
                    help="greedy evaluation every this many frames, the learning curve (default 0: only at the end)")
     a = p.parse_args(argv)
@@ -223,7 +230,7 @@ def main(argv=None) -> None:
     os.makedirs(os.path.dirname(a.out) or ".", exist_ok=True)
     for seed in [int(x) for x in a.seeds.split(",")]:
         for m in a.methods.split(","):
-            res = run(m, seed, a.frames, a.task, a.reward_scale, a.entropy, a.eval_every, a.kappa_max, a.lr)
+            res = run(m, seed, a.frames, a.task, a.reward_scale, a.entropy, a.eval_every, a.kappa_max, a.lr, a.noise)
             with open(a.out, "a") as f:
                 f.write(json.dumps(res) + "\n")
             print(json.dumps(res), flush=True)

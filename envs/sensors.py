@@ -16,6 +16,7 @@ in closed form. :func:`ultrasonic_model`, :func:`infrared_model` turn true dista
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -176,6 +177,14 @@ class RangeSensorModel:
 
     def sigma(self, d: torch.Tensor) -> torch.Tensor:
         return self.sigma_abs + self.sigma_rel * d
+
+    def scaled(self, factor: float) -> "RangeSensorModel":
+        """The same sensor with its noise x ``factor``: ``sigma_abs``, ``sigma_rel`` and ``dropout``
+        (capped at 1) multiplied; 0 is a noiseless sensor (the noise rows x0 / x1 / x4 of the studies)."""
+        if isinstance(factor, bool) or not isinstance(factor, (int, float)) or not (math.isfinite(factor) and factor >= 0):
+            raise ValueError(f"noise factor must be a finite number >= 0, got {factor!r}")
+        return dataclasses.replace(self, sigma_abs=self.sigma_abs * factor, sigma_rel=self.sigma_rel * factor,
+                                   dropout=min(1.0, self.dropout * factor))
 
     def __call__(self, d: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
         """Noisy readings for true distances ``d`` (any shape, float) -> same shape."""

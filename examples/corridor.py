@@ -61,9 +61,7 @@ SENSOR_ANGLES = [math.radians(a) for a in (0.0, 45.0, 90.0, 180.0, -90.0, -45.0)
 
 def corridor_params(noise: float, max_steps: int, collision_reward: float = -100.0) -> CorridorParams:
     """Default corridor parameters with both sensors' noise (sigma_abs, sigma_rel, dropout) x ``noise``."""
-    scale = lambda m: dataclasses.replace(m, sigma_abs=m.sigma_abs * noise, sigma_rel=m.sigma_rel * noise,  # noqa: E731
-                                          dropout=min(1.0, m.dropout * noise))
-    return CorridorParams(ultrasonic=scale(ULTRASONIC), infrared=scale(INFRARED), max_steps=max_steps,
+    return CorridorParams(ultrasonic=ULTRASONIC.scaled(noise), infrared=INFRARED.scaled(noise), max_steps=max_steps,
                           collision_reward=collision_reward)
 
 
@@ -233,7 +231,7 @@ def main(argv=None) -> list[str]:
             tag += f"_shape{args.shaping:g}" + (f"g{args.shaping_gamma:g}" if args.shaping_gamma != 1 else "")
         if args.train_starts == "corridor":  # exploring starts: uniform x in [1, 14] m, y 1 +- 0.3 m, any heading
             train_plan = dataclasses.replace(plan, start=(7.5, plan.start[1], 0.0))
-            train_params = dataclasses.replace(params, start_jitter=(6.5, 0.3, math.pi))
+            train_params = dataclasses.replace(train_params, start_jitter=(6.5, 0.3, math.pi))
             tag += "_corridorstarts"
         out = {"command": "python examples/corridor.py " + " ".join(os.sys.argv[1:] if argv is None else argv), "room": args.room, "noise": noise,
                "learners": L, "robots_per_learner": R, "frames": frames, "states": S, "machine": platform.processor() or platform.machine(),

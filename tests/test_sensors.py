@@ -147,3 +147,17 @@ def test_fuse_pair_rule():
 def test_sensor_model_errors(kw, match):
     with pytest.raises(ValueError, match=match):
         RangeSensorModel(**kw)
+
+
+def test_scaled_noise():
+    """RangeSensorModel.scaled(f): the three noise figures x f (dropout capped at 1), ranges kept;
+    x0 is noiseless; a bad factor is refused by name."""
+    x4 = ULTRASONIC.scaled(4)
+    assert (x4.sigma_abs, x4.sigma_rel, x4.dropout) == pytest.approx((0.04, 0.04, 0.2))
+    assert (x4.min_range, x4.max_range) == (ULTRASONIC.min_range, ULTRASONIC.max_range)
+    assert ULTRASONIC.scaled(30).dropout == 1.0 and ULTRASONIC.scaled(1) == ULTRASONIC
+    d = torch.tensor([0.1, 0.5, 3.0, 8.0])
+    assert torch.equal(INFRARED.scaled(0)(d), d.clamp(INFRARED.min_range, INFRARED.max_range))
+    for bad in (-1.0, float("nan"), float("inf"), True, "2"):
+        with pytest.raises(ValueError, match=f"noise factor must be a finite number >= 0, got {bad!r}"):
+            ULTRASONIC.scaled(bad)
