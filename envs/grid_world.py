@@ -21,18 +21,11 @@ With ``GridParams.last_move`` the observation gets one more, last column: the ro
 move (0..7; -1 after a reset), what its own odometry tells it. It lets a memoryless table tell
 apart places that read alike but were entered from different sides (``RangeDiscretizer``'s
 ``move_column``; docs/results-navigation.md, "last move").
-With ``GridParams.shaping = c > 0`` the navigation reward gets potential-based shaping (Ng, Harada
-and Russell 1999) on the goal distance ``d`` (cells, robot centre to goal): the potential is
-``Phi = -c d`` and each step adds ``F = gamma_s Phi(s') - Phi(s) = c (d - gamma_s d')`` with
-``gamma_s = shaping_gamma``. The potential is kept at terminal states (not set to 0). With
-``gamma_s`` equal to the learner's gamma this is Ng et al.'s form, which leaves the optimal policies
-unchanged (up to the terminal potential, which they set to 0); but then a loop ``A -> B -> A`` earns ``c (1 - gamma_s) (d_A + d_B)`` of shaping, more
-than its step costs far from the goal (at ``c = 1``, ``gamma_s = 0.99``: +4 per round trip at 300
-cells), and the greedy tables learned to loop (docs/results-navigation.md). The default
-``gamma_s = 1`` makes the shaping the distance gained, ``c (d - d')``: a loop earns nothing and an
-episode's shaping sums to ``c (d_0 - d_T)``; under the learner's discount it is not exactly
-potential-based, so it rewards approaching early. The sign of a terminal reward is kept (checked in
-``GridWorld``), so a success is still a positive termination.
+With ``GridParams.shaping = c > 0`` the navigation reward gets potential-based shaping on the goal
+distance ``d`` (cells, robot centre to goal): each step adds ``c (d - gamma_s d')`` with
+``gamma_s = shaping_gamma`` (default 1, the distance gained: a loop earns nothing; why not the
+learner's gamma: envs/shaping.py). The sign of a terminal reward is kept (checked in ``GridWorld``),
+so a success is still a positive termination.
 Episodes are truncated (not terminated) after ``max_steps`` steps.
 """
 

@@ -4,9 +4,11 @@ Ng, Harada and Russell (1999): with the potential ``Phi = -c d`` (``d`` the dist
 to its goal: cells on the grid, metres in the corridor) each step's reward gets
 ``F = gamma_s Phi(s') - Phi(s) = c (d - gamma_s d')``. The potential is kept at terminal states (not
 set to 0). ``gamma_s = 1`` (the default) makes ``F`` the distance gained: a loop earns nothing and an
-episode's shaping sums to ``c (d_0 - d_T)``. With ``gamma_s`` below 1 a loop ``A -> B -> A`` earns
-``c (1 - gamma_s) (d_A + d_B)``, which the grid's tables learned to collect
-(docs/results-navigation.md). ``c = 0`` is the paper's reward.
+episode's shaping sums to ``c (d_0 - d_T)``; under the learner's discount it is then not exactly
+potential-based, so it rewards approaching early. With ``gamma_s`` equal to the learner's gamma it is
+Ng et al.'s policy-invariant form (up to the terminal potential, which they set to 0), but a loop
+``A -> B -> A`` earns ``c (1 - gamma_s) (d_A + d_B)``, more than its step costs far from the goal, and
+the grid's tables learned to collect it (docs/results-navigation.md). ``c = 0`` is the paper's reward.
 
 The envs compute ``d`` in float32 as ``sqrt(dx^2 + dy^2)``, and so does the C nav kernel, which
 takes libm's ``sqrtf``; ATen's float32 ``sqrt`` is not always correctly rounded, so the two agree
