@@ -1,7 +1,8 @@
-"""A short learning test on the office corridor (Sec. V-B): the default QiRL ("judged-action") on
+"""Short learning tests on the office corridor (Sec. V-B): the default QiRL ("judged-action") on
 the fast path (NavRunner) must learn to enter the room next to the start (north 0, its door 1 m
-east of the start) within a small budget. Seconds, no timing; the full study is
-examples/corridor.py (docs/results-navigation-corridor.md)."""
+east of the start) within a small budget, and, with shaping on the room distance, room north 1
+(door 5 m away) from the paper's start, which it does not learn without. Seconds, no timing; the
+full study is examples/corridor.py (docs/results-navigation-corridor.md)."""
 
 import math
 
@@ -21,13 +22,13 @@ DISC = RangeDiscretizer(6, sectors=None, edges=(0.5, 1.5), bearing_sectors=8, se
 PLAN = office_floor_plan(target_room=("north", 0))
 
 
-def greedy_success(greedy: torch.Tensor, episodes: int, seed: int) -> torch.Tensor:
+def greedy_success(greedy: torch.Tensor, episodes: int, seed: int, plan=PLAN, disc=DISC) -> torch.Tensor:
     """Greedy policies int64 ``[L, S]`` -> success fraction per learner ``[L]`` over ``episodes``
     first episodes (a frozen Q-learner: Q one-hot on the greedy action, epsilon 0)."""
     L, S = greedy.shape
     n = L * episodes
-    runner = NavRunner(CorridorEnv(n, plan=PLAN, seed=seed), QLearning(torch.ones(S, 5, dtype=torch.bool)),
-                       Hyperparameters.create(n, eta=1e-30, epsilon=0.0, seed=list(range(n))), 1, DISC)
+    runner = NavRunner(CorridorEnv(n, plan=plan, seed=seed), QLearning(torch.ones(S, 5, dtype=torch.bool)),
+                       Hyperparameters.create(n, eta=1e-30, epsilon=0.0, seed=list(range(n))), 1, disc)
     runner.tables["q"].copy_(torch.nn.functional.one_hot(greedy, 5).float().repeat_interleave(episodes, 0))
     return runner.run().success[:, 0].view(L, episodes).float().mean(1)
 
@@ -48,3 +49,24 @@ def test_default_qirl_learns_the_near_room():
     after = greedy_success(runner.greedy_actions(), 20, 2)
     assert late > early + 0.2, (early, late)  # training episodes succeed more often
     assert float(after.mean()) >= 0.6 > float(before.mean()) + 0.3, (before.tolist(), after.tolist())
+
+
+def test_shaping_lets_the_default_qirl_learn_a_farther_room_from_the_start():
+    """Fig. 9's protocol in small (CorridorParams.shaping, docs/results-navigation-corridor.md):
+    every training episode from the paper's start, room north 1 (door 5 m east), goal-distance bins.
+    Measured when written: with shaping c = 4 per metre the greedy policy enters the room in 0.81,
+    0.99 and 1.00 of the episodes (mean of 4 learners; learner and env seeds 0, 100, 200), without
+    shaping in 0.00 (all three)."""
+    plan = office_floor_plan(target_room=("north", 1))
+    disc = RangeDiscretizer(6, sectors=None, edges=(0.5, 1.5), bearing_sectors=8, sensor_angles=ANGLES,
+                            distance_edges=(2.0, 4.0, 6.0, 8.0))
+    L, R, steps = 4, 32, 10_000  # 3.2e5 robot-steps per learner
+    success = {}
+    for shaping in (0.0, 4.0):
+        hp = Hyperparameters.create(L, **{**config_hyperparameters("judged-action"),
+                                          **dict(eta=0.1, gamma=0.99, epsilon=0.1, seed=list(range(L)))})
+        runner = NavRunner(CorridorEnv(L * R, plan=plan, shaping=shaping, seed=0), make_qirl("judged-action"), hp,
+                           steps * R // 4 + R, disc, robots_per_learner=R)
+        runner.run(max_steps=steps)
+        success[shaping] = greedy_success(runner.greedy_actions(), 20, 2, plan, disc)
+    assert float(success[4.0].mean()) >= 0.6 and float(success[0.0].max()) <= 0.1, success
