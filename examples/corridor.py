@@ -8,7 +8,8 @@ the number of sectors; ``--distance-edges`` adds goal-distance bins). Methods, a
 frames: the library's default QiRL ("judged-action"), "judged-boltzmann" (amplitudes matched to the
 Boltzmann probabilities of Q), the paper's rule ("paper"), Q-learning epsilon-greedy and Boltzmann.
 
-Each method trains ``--learners`` independent learners (seeds 0..L-1), each fed by ``--robots``
+Each method trains ``--learners`` independent learners (seeds N..N+L-1, ``--seed N``, default 0; the
+training env's seed is N too), each fed by ``--robots``
 robots (``NavRunner(robots_per_learner=R)``, one C kernel call per lockstep step), for ``--steps``
 robot-steps per learner. At ``--checkpoints`` points the greedy policy of every learner (QiRL: the
 most probable action; Q-learning: argmax Q) is evaluated on ``--eval-episodes`` fresh episodes
@@ -171,6 +172,8 @@ def main(argv=None) -> list[str]:
     parser.add_argument("--methods", nargs="+", default=list(METHODS), choices=METHODS,
                         help="any of " + ", ".join(METHODS) + " (default all)")
     parser.add_argument("--learners", type=int, default=10, help="independent learners (seeds) per method (default 10)")
+    parser.add_argument("--seed", type=int, default=0,
+                        help="first learner seed N: learners N..N+L-1, training env seed N (default 0; fresh seeds: e.g. 100)")
     parser.add_argument("--robots", type=int, default=128, help="robots per learner (one table; default 128)")
     parser.add_argument("--steps", type=int, default=1_000_000, help="robot-steps per learner (default 1e6)")
     parser.add_argument("--checkpoints", type=int, default=10, help="greedy evaluations along training (default 10)")
@@ -225,7 +228,7 @@ def main(argv=None) -> list[str]:
     for noise in args.noise:
         params = corridor_params(noise, args.max_steps, args.collision_reward)
         tag = (f"corridor_room{args.room}_noise{noise:g}" + ("" if args.collision_reward == -100 else f"_coll{-args.collision_reward:g}")
-               + (f"_dist{len(args.distance_edges) + 1}" if args.distance_edges else ""))
+               + (f"_dist{len(args.distance_edges) + 1}" if args.distance_edges else "") + (f"_seed{args.seed}" if args.seed else ""))
         train_plan, train_params = plan, dataclasses.replace(params, shaping=args.shaping, shaping_gamma=args.shaping_gamma)
         if args.shaping:
             tag += f"_shape{args.shaping:g}" + (f"g{args.shaping_gamma:g}" if args.shaping_gamma != 1 else "")
@@ -235,14 +238,14 @@ def main(argv=None) -> list[str]:
             tag += "_corridorstarts"
         out = {"command": "python examples/corridor.py " + " ".join(os.sys.argv[1:] if argv is None else argv), "room": args.room, "noise": noise,
                "learners": L, "robots_per_learner": R, "frames": frames, "states": S, "machine": platform.processor() or platform.machine(),
-               "torch": torch.__version__, "shaping": args.shaping, "shaping_gamma": args.shaping_gamma, "methods": {}}
+               "torch": torch.__version__, "first_seed": args.seed, "shaping": args.shaping, "shaping_gamma": args.shaping_gamma, "methods": {}}
         for name in args.methods:
             t0 = time.perf_counter()
             extra = {} if name.startswith("q-") else config_hyperparameters(name)  # k, phases; --epsilon wins
             hp = Hyperparameters.create(L, **{**extra, **dict(eta=args.eta, gamma=0.99, epsilon=args.epsilon,
-                                                              temperature=args.temperature, seed=list(range(L)))})
+                                                              temperature=args.temperature, seed=list(range(args.seed, args.seed + L)))})
             # episode records: more than the robots can end (a collision takes >= 1 step)
-            runner = NavRunner(CorridorEnv(L * R, plan=train_plan, params=train_params, seed=0), make_algorithm(name, S, A), hp,
+            runner = NavRunner(CorridorEnv(L * R, plan=train_plan, params=train_params, seed=args.seed), make_algorithm(name, S, A), hp,
                                lock_steps * args.checkpoints * R // 4 + R, disc, robots_per_learner=R)
             curve, train, prev_e, prev_s, eval_s = [], [], torch.zeros(L), torch.zeros(L), 0.0
             for c in range(args.checkpoints):
