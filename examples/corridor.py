@@ -16,7 +16,9 @@ most probable action; Q-learning: argmax Q) is evaluated on ``--eval-episodes`` 
 (first episode of one robot each, own env seed; ``--final-episodes`` at the last): success (in the room), collision, timeout.
 ``--noise`` scales both sensors' noise (sigma_abs, sigma_rel, dropout) by the given factors.
 ``--train-starts corridor`` starts the training episodes anywhere along the corridor (exploring
-starts, not the paper's protocol; evaluation stays at the paper's start). ``--shaping C`` adds
+starts, not the paper's protocol; evaluation stays at the paper's start). ``--eta-final E``: a
+step-size schedule, ``--eta`` in the first half of the training parts (between checkpoints), then
+geometric down to E in the last (suffix ``_etatoE``). ``--shaping C`` adds
 shaping on the distance to the room's centre to the training reward (``CorridorParams.shaping``:
 ``+ C (d - d')``, the distance gained in metres; suffix ``_shapeC``). ``--merge A.json B.json``
 only redraws one curves figure from runs at the same frames (e.g. one process per method).
@@ -183,6 +185,9 @@ def main(argv=None) -> list[str]:
     parser.add_argument("--distance-edges", type=lambda v: tuple(float(x) for x in v.split(",") if x), default=(),
                         help="goal-distance bin edges in metres, comma-separated (default none)")
     parser.add_argument("--eta", type=float, default=0.1, help="learning rate (default 0.1)")
+    parser.add_argument("--eta-final", type=float, default=None,
+                        help="a step-size schedule: --eta in the first half of the checkpoint parts, then geometric "
+                             "down to this in the last part (NavRunner.set_hyperparameters; default: constant --eta)")
     parser.add_argument("--epsilon", type=float, default=0.1,
                         help="epsilon-greedy rate and judged-action's floor (default 0.1)")
     parser.add_argument("--temperature", type=float, default=1.0, help="Boltzmann temperature")
@@ -216,6 +221,12 @@ def main(argv=None) -> list[str]:
         draw_curves(path, merged, f"Office corridor, room north {runs[0]['room']}, sensor noise x{runs[0]['noise']:g}")
         return [path]
     plan = office_floor_plan(target_room=("north", args.room))
+    half = args.checkpoints // 2
+
+    def eta_at(c: int) -> float:
+        """--eta-final: eta in the first half of the parts, then geometric down to --eta-final in the last part."""
+        return args.eta if c < half else args.eta * (args.eta_final / args.eta) ** ((c - half + 1) / (args.checkpoints - half))
+
     disc = RangeDiscretizer(6, sectors=None, edges=(0.5, 1.5), bearing_sectors=args.bearings, sensor_angles=SENSOR_ANGLES,
                             distance_edges=args.distance_edges or None)
     S, A, L, R = disc.num_states, 5, args.learners, args.robots
@@ -228,7 +239,8 @@ def main(argv=None) -> list[str]:
     for noise in args.noise:
         params = corridor_params(noise, args.max_steps, args.collision_reward)
         tag = (f"corridor_room{args.room}_noise{noise:g}" + ("" if args.collision_reward == -100 else f"_coll{-args.collision_reward:g}")
-               + (f"_dist{len(args.distance_edges) + 1}" if args.distance_edges else "") + (f"_seed{args.seed}" if args.seed else ""))
+               + (f"_dist{len(args.distance_edges) + 1}" if args.distance_edges else "") + (f"_seed{args.seed}" if args.seed else "")
+               + (f"_etato{args.eta_final:g}" if args.eta_final is not None else ""))
         train_plan, train_params = plan, dataclasses.replace(params, shaping=args.shaping, shaping_gamma=args.shaping_gamma)
         if args.shaping:
             tag += f"_shape{args.shaping:g}" + (f"g{args.shaping_gamma:g}" if args.shaping_gamma != 1 else "")
@@ -238,7 +250,8 @@ def main(argv=None) -> list[str]:
             tag += "_corridorstarts"
         out = {"command": "python examples/corridor.py " + " ".join(os.sys.argv[1:] if argv is None else argv), "room": args.room, "noise": noise,
                "learners": L, "robots_per_learner": R, "frames": frames, "states": S, "machine": platform.processor() or platform.machine(),
-               "torch": torch.__version__, "first_seed": args.seed, "shaping": args.shaping, "shaping_gamma": args.shaping_gamma, "methods": {}}
+               "torch": torch.__version__, "first_seed": args.seed, "eta": args.eta, "eta_final": args.eta_final,
+               "eta_per_part": [eta_at(c) for c in range(args.checkpoints)] if args.eta_final is not None else None, "shaping": args.shaping, "shaping_gamma": args.shaping_gamma, "methods": {}}
         for name in args.methods:
             t0 = time.perf_counter()
             extra = {} if name.startswith("q-") else config_hyperparameters(name)  # k, phases; --epsilon wins
@@ -249,6 +262,8 @@ def main(argv=None) -> list[str]:
                                lock_steps * args.checkpoints * R // 4 + R, disc, robots_per_learner=R)
             curve, train, prev_e, prev_s, eval_s = [], [], torch.zeros(L), torch.zeros(L), 0.0
             for c in range(args.checkpoints):
+                if args.eta_final is not None:  # a step-size schedule: the part up to checkpoint c runs at eta_c
+                    runner.set_hyperparameters(dataclasses.replace(hp, eta=torch.full_like(hp.eta, eta_at(c))))
                 res = runner.run(max_steps=lock_steps)
                 e, s = res.episodes_done.float(), res.success.float().sum(1)
                 train.append(((s - prev_s) / (e - prev_e).clamp_min(1)).tolist())

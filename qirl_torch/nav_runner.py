@@ -60,6 +60,10 @@ CHECKPOINT_VERSION = 1
 _MASK32 = 0xFFFFFFFF
 
 
+#: the hyperparameters the kernel reads from per-learner tensors [L] (float64)
+_HP_JOB_FIELDS = ("eta", "gamma", "k", "phi1", "phi2", "epsilon", "temperature")
+
+
 def robot_keys(keys: torch.Tensor, robots: int) -> torch.Tensor:
     """Per-robot stream keys, int64 ``[L * R]`` from the learners' keys ``[L]`` (robot ``l R + r``):
     robot 0 keeps its learner's key, robot ``r > 0`` gets ``mix32(key ^ mix32(r * 0x9E3779B9))``
@@ -270,8 +274,9 @@ class NavRunner:
                        episode=st["episode"], finished=st["finished"], rec_steps=st["steps"], rec_returns=st["returns"],
                        rec_success=st["success"], rec_terminated=st["rec_terminated"], status=st["status"],
                        status_value=st["status_value"])
-        job_tensors = {name: c(getattr(hp, name), f64) for name in ("eta", "gamma", "k", "phi1", "phi2", "epsilon",
-                                                                        "temperature")}
+        # the kernel's own copies (set_hyperparameters writes into them; a caller's tensors stay theirs)
+        self._hp_job = {name: c(getattr(hp, name), f64).clone() for name in _HP_JOB_FIELDS}
+        job_tensors = dict(self._hp_job)
         job_tensors.update(key_action=self.keys[rng.STREAM_ACTION], key_transition=self.keys[rng.STREAM_TRANSITION],
                            key_explore=self.keys[rng.STREAM_EXPLORE],
                            key_explore_action=self.keys[rng.STREAM_EXPLORE_ACTION], action_mask=self._select_mask)
@@ -283,6 +288,26 @@ class NavRunner:
                 job_tensors[name] = tb[name]
         sizes = dict(S=S, A=A, K=1, E=self.num_episodes, max_episode_steps=1)
         self._kernel = _nav.NavKernel(self.algorithm, hp, sizes, job_tensors, scalars, tensors)
+
+    def set_hyperparameters(self, hparams: Hyperparameters) -> None:
+        """Give the learners new hyperparameters between steps: a step-size schedule (eta 0.1, then
+        0.01) or an exploration decay. ``eta``, ``gamma``, ``k``, ``epsilon`` and ``temperature`` may
+        change, per learner; ``seed`` (it keys the random streams) and the phases ``phi1``, ``phi2``
+        (the kernel picks its phase path when it is built) may not: ``ValueError`` naming the field.
+        The next step reads the new values. A checkpoint saves them, so a resume needs a runner
+        that has been given the same ones (set them before :meth:`load_state_dict`)."""
+        if not isinstance(hparams, Hyperparameters):
+            raise TypeError(f"hparams must be Hyperparameters, got {type(hparams).__name__}")
+        if hparams.batch_size != self.num_learners:
+            raise ValueError(f"hparams has {hparams.batch_size} learners, this runner {self.num_learners}")
+        hp = hparams.to("cpu")
+        for name in ("seed", "phi1", "phi2"):
+            if not torch.equal(getattr(hp, name).to(getattr(self.hp, name).dtype), getattr(self.hp, name)):
+                raise ValueError(f"set_hyperparameters cannot change {name!r} (from {getattr(self.hp, name).tolist()} "
+                                 f"to {getattr(hp, name).tolist()}); build a new runner for that")
+        for name, t in self._hp_job.items():
+            t.copy_(getattr(hp, name).to(t.dtype))
+        self.hp = hp
 
     # ------------------------------------------------------------------ stepping
     def _draw_noise(self, reset: bool) -> None:

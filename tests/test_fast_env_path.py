@@ -118,6 +118,49 @@ def test_matches_env_runner_step_by_step(env_name, alg):
     assert_tables_close(rb.tables, ra.tables, atol=1e-5, prob_atol=1e-4)
 
 
+def test_set_hyperparameters_matches_env_runner():
+    """NavRunner.set_hyperparameters mid-run (a step-size, discount and exploration change) against
+    EnvRunner given the same hyperparameters at the same step; the caller's tensors are not
+    written; seeds and phases are refused; a checkpoint carries the new values."""
+    make_env, disc = ENVS["corridor"]
+    B, E, alg = 6, 40, "judged-action"
+    env_a, env_b, env_c = make_env(B, 3), make_env(B, 3), make_env(B, 3)
+    A, S = env_a.core.num_actions, disc.num_states
+    first = hparams(B)
+    before = {k: v.clone() for k, v in first.state_dict().items()}
+    later = Hyperparameters.create(B, eta=[0.02 + 0.01 * i for i in range(B)], gamma=0.9, k=0.05, epsilon=0.05,
+                                   temperature=0.5, seed=[7 * i + 1 for i in range(B)])
+    oracle = EnvRunner(env_a, algorithm(alg, S, A), first, E, discretizer=disc)
+    fast = NavRunner(env_b, algorithm(alg, S, A), first, E, disc)
+    unchanged = NavRunner(env_c, algorithm(alg, S, A), first, E, disc)
+    for t in range(150):
+        if t == 60:
+            oracle.hp = later
+            fast.set_hyperparameters(later)
+        a, b = oracle.step(), fast.step()
+        unchanged.step()
+        for key in ("state", "action", "reward", "terminated", "truncated", "next_state"):
+            assert torch.equal(a[key], b[key]), f"{key} differs at step {t}"
+    assert_tables_close(fast.result().tables, oracle.result().tables, atol=1e-5, prob_atol=1e-4)
+    assert not torch.allclose(fast.tables["q"], unchanged.tables["q"])  # the change took effect
+    assert all(torch.equal(v, before[k]) for k, v in first.state_dict().items())
+    for name, value in (("seed", [3] * B), ("phi1", [1.0] * B)):
+        bad = Hyperparameters.create(B, **{**{k: v for k, v in later.state_dict().items()}, name: value})
+        with pytest.raises(ValueError, match=f"cannot change '{name}'"):
+            fast.set_hyperparameters(bad)
+    with pytest.raises(ValueError, match="has 2 learners, this runner 6"):
+        fast.set_hyperparameters(Hyperparameters.create(2))
+    with pytest.raises(TypeError, match="must be Hyperparameters"):
+        fast.set_hyperparameters({"eta": 0.1})
+    sd = fast.state_dict()
+    resumed = NavRunner(make_env(B, 3), algorithm(alg, S, A), first, E, disc)
+    with pytest.raises(ValueError, match="hyperparameter 'eta' differs"):
+        resumed.load_state_dict(sd)
+    resumed.set_hyperparameters(later)
+    resumed.load_state_dict(sd)
+    assert torch.equal(resumed.step()["action"], fast.step()["action"])
+
+
 def test_run_finishes_like_env_runner():
     """run() until every learner has its episodes: same records, same stopping counter."""
     make_env, disc = ENVS["wander"]
