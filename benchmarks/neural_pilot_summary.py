@@ -25,7 +25,8 @@ from qirl_torch.evaluation import iqm_ci, mean_ci
 
 def load(paths: list[str]) -> dict:
     """``{(task, frames, method, setting): [row, ...]}`` sorted by seed (``setting``: the method's
-    hyperparameters and the reward scale, as text); a seed seen twice keeps its last row."""
+    hyperparameters, the reward scale and, where not 1, the sensor-noise factor, as text); a seed
+    seen twice keeps its last row."""
     groups = defaultdict(dict)
     for path in paths:
         with open(path) as f:
@@ -34,6 +35,8 @@ def load(paths: list[str]) -> dict:
                     row = json.loads(line)
                     setting = ", ".join(f"{k} {v:g}" for k, v in sorted(row.get("setting", {}).items()))
                     setting += f", reward x{row.get('reward_scale', 1.0):g}"
+                    if row.get("noise", 1.0) != 1.0:  # a robustness row: its own group
+                        setting += f", noise x{row['noise']:g}"
                     groups[(row["task"], row["frames"], row["method"], setting)][row["seed"]] = row
     return {key: [rows[s] for s in sorted(rows)] for key, rows in sorted(groups.items())}
 
