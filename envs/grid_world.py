@@ -331,8 +331,8 @@ class GridWorld:
             reached = ~collided & (d2 <= p.goal_radius**2)
             reward = torch.where(collided, p.collision_reward, torch.where(reached, p.goal_reward, p.step_reward))
             if p.shaping:  # F = c (d - gamma_s d'), float32 (the squares are exact: integers < 2^24)
-                (ox, oy), (nx, ny) = (state.xy - state.goal).unbind(-1), (end - state.goal).unbind(-1)
-                reward = shaped_reward(reward, p.shaping, p.shaping_gamma, goal_distance(ox, oy), goal_distance(nx, ny))
+                d_old = goal_distance(*(state.xy - state.goal).unbind(-1))
+                reward = shaped_reward(reward, p.shaping, p.shaping_gamma, d_old, d2.to(torch.float32).sqrt())
         else:
             reached = torch.zeros_like(collided)
             reward = torch.where(collided, p.collision_reward, p.survive_reward)

@@ -57,8 +57,5 @@ def goal_distance(dx: torch.Tensor, dy: torch.Tensor) -> torch.Tensor:
 
 def shaped_reward(reward: torch.Tensor, shaping: float, shaping_gamma: float, d_old: torch.Tensor,
                   d_new: torch.Tensor) -> torch.Tensor:
-    """``reward + c (d - gamma_s d')`` in float32, [B]; ``reward`` unchanged (as float32) when ``c = 0``."""
-    reward = reward.to(torch.float32)
-    if not shaping:
-        return reward
-    return reward + shaping * (d_old - shaping_gamma * d_new)
+    """``reward + c (d - gamma_s d')`` in float32, [B] (the envs call it only when ``c > 0``)."""
+    return reward.to(torch.float32) + shaping * (d_old - shaping_gamma * d_new)
