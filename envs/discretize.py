@@ -20,8 +20,12 @@ The paper does not say how 16 continuous ranges become a state of its table. Our
    robot's previous move (``GridParams(last_move=True)``: 0..A-1, -1 after a reset) gets bin
    ``m = move + 1`` in ``0..A`` (rounded; NaN and values outside [-1, A-1] are clamped into
    0..A). ``M = A + 1`` bins; without it ``M = 1``.
-6. **Index** (mixed radix, sector 0 least significant):
-   ``s = sum_j k_j K^j + K^S (g + max(G, 1) (d + D m))``; ``num_states = K^S * max(G, 1) * D * M``.
+6. **Nearest flag** (optional, ``nearest_column``): the observation column holding
+   ``GridParams(nearest_flag=True)``'s flag (1 where the robot is nearer the goal than at every
+   earlier step of its episode, from its odometry; 0 else) gets bin ``n = 1`` for a value >= 0.5,
+   else 0 (NaN: 0). ``F = 2`` bins; without it ``F = 1``.
+7. **Index** (mixed radix, sector 0 least significant):
+   ``s = sum_j k_j K^j + K^S (g + max(G, 1) (d + D (m + M n)))``; ``num_states = K^S * max(G, 1) * D * M * F``.
 
 Defaults: 8 sectors x 3 bins = 6561 states (x 8 bearings = 52 488 for navigation), no distance bins; see
 ``docs/envs.md`` for the edges we use per env and why.
@@ -69,6 +73,8 @@ class RangeDiscretizer:
         move_column: observation column of the previous move (``GridWorld.move_column``), or None
             (no move bins).
         num_moves: ``A``, the number of moves (default 8, the grid's).
+        nearest_column: observation column of the nearest flag (``GridWorld.nearest_column``), or
+            None (no flag bins).
     """
 
     def __init__(
@@ -83,6 +89,7 @@ class RangeDiscretizer:
         distance_column: int | None = None,
         move_column: int | None = None,
         num_moves: int = 8,
+        nearest_column: int | None = None,
     ):
         if not isinstance(num_ranges, int) or num_ranges < 1:
             raise ValueError(f"num_ranges must be a positive int, got {num_ranges!r}")
@@ -129,8 +136,14 @@ class RangeDiscretizer:
             raise ValueError(f"num_moves must be a positive int, got {num_moves!r}")
         self.move_column, self.num_moves = move_column, num_moves
         self.move_bins = 1 if move_column is None else num_moves + 1
+        if nearest_column is not None and (isinstance(nearest_column, bool) or not isinstance(nearest_column, int)
+                                           or nearest_column < 0):
+            raise ValueError(f"nearest_column must be None or an int >= 0, got {nearest_column!r}")
+        self.nearest_column = nearest_column
+        self.nearest_bins = 1 if nearest_column is None else 2
         self.range_states = self.num_bins**self.num_sectors
-        self.num_states = self.range_states * max(bearing_sectors, 1) * self.distance_bins * self.move_bins
+        self.num_states = (self.range_states * max(bearing_sectors, 1) * self.distance_bins * self.move_bins
+                           * self.nearest_bins)
         if self.num_states > 2**62:
             raise ValueError(f"{self.num_states} states do not fit an int64 index; use fewer sectors or bins")
         self._radix = self.num_bins ** torch.arange(self.num_sectors, dtype=torch.int64)
@@ -160,10 +173,15 @@ class RangeDiscretizer:
         m = torch.nan_to_num(move.to(torch.float64), nan=-1.0).round().clamp(-1, self.num_moves - 1)
         return m.to(torch.int64) + 1
 
+    def nearest_bin(self, flag: torch.Tensor) -> torch.Tensor:
+        """Nearest-flag bin, int64 ``[B]``: 1 where ``flag >= 0.5``, else 0 (NaN: 0)."""
+        return (flag >= 0.5).to(torch.int64)
+
     def encode_bins(self, bins: torch.Tensor, bearing: torch.Tensor | None = None,
-                    distance: torch.Tensor | None = None, move: torch.Tensor | None = None) -> torch.Tensor:
+                    distance: torch.Tensor | None = None, move: torch.Tensor | None = None,
+                    nearest: torch.Tensor | None = None) -> torch.Tensor:
         """``bins`` int64 ``[B, S]`` (+ bearing bin ``[B]``, + distance bin ``[B]``, + move bin
-        ``[B]``) -> state index int64 ``[B]``."""
+        ``[B]``, + nearest bin ``[B]``) -> state index int64 ``[B]``."""
         s = (bins * self._radix.to(bins.device)).sum(-1)
         if self.bearing_sectors:
             s = s + self.range_states * bearing
@@ -171,6 +189,8 @@ class RangeDiscretizer:
             s = s + self.range_states * max(self.bearing_sectors, 1) * distance
         if self.move_column is not None:
             s = s + self.range_states * max(self.bearing_sectors, 1) * self.distance_bins * move
+        if self.nearest_column is not None:
+            s = s + self.range_states * max(self.bearing_sectors, 1) * self.distance_bins * self.move_bins * nearest
         return s
 
     def decode(self, index: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
@@ -188,7 +208,12 @@ class RangeDiscretizer:
     def decode_move(self, index: torch.Tensor) -> torch.Tensor:
         """State index int64 ``[B]`` -> move bin int64 ``[B]`` (previous move + 1; 0 without move bins)."""
         self._check_index(index)
-        return index // (self.range_states * max(self.bearing_sectors, 1) * self.distance_bins)
+        return (index // (self.range_states * max(self.bearing_sectors, 1) * self.distance_bins)) % self.move_bins
+
+    def decode_nearest(self, index: torch.Tensor) -> torch.Tensor:
+        """State index int64 ``[B]`` -> nearest bin int64 ``[B]`` (0 without the flag)."""
+        self._check_index(index)
+        return index // (self.range_states * max(self.bearing_sectors, 1) * self.distance_bins * self.move_bins)
 
     def _check_index(self, index) -> None:
         if not isinstance(index, torch.Tensor) or index.dtype != torch.int64:
@@ -214,7 +239,10 @@ class RangeDiscretizer:
         move = None
         if self.move_column is not None:
             move = self.move_bin(_column(observation, self.move_column, "move"))
-        return self.encode_bins(bins, bearing, distance, move)
+        nearest = None
+        if self.nearest_column is not None:
+            nearest = self.nearest_bin(_column(observation, self.nearest_column, "nearest"))
+        return self.encode_bins(bins, bearing, distance, move, nearest)
 
     encode = __call__
 

@@ -21,6 +21,11 @@ With ``GridParams.last_move`` the observation gets one more, last column: the ro
 move (0..7; -1 after a reset), what its own odometry tells it. It lets a memoryless table tell
 apart places that read alike but were entered from different sides (``RangeDiscretizer``'s
 ``move_column``; docs/results-navigation.md, "last move").
+With ``GridParams.nearest_flag`` (navigation) one more, last column follows: 1 where the robot is
+nearer the goal than at every earlier step of its episode (the start counts as nearest), else 0,
+what its odometry and the goal tell it. It is a Bug algorithm's leave condition: a memoryless
+table can then drive to the goal while it gains ground and follow a wall while it does not
+(``RangeDiscretizer``'s ``nearest_column``; docs/results-navigation.md, "nearest flag").
 With ``GridParams.shaping = c > 0`` the navigation reward gets potential-based shaping on the goal
 distance ``d`` (cells, robot centre to goal): each step adds ``c (d - gamma_s d')`` with
 ``gamma_s = shaping_gamma`` (default 1, the distance gained: a loop earns nothing; why not the
@@ -63,7 +68,8 @@ class GridParams:
     survive_reward: float = 1.0  # wander
     start: tuple[int, int] | None = None  # a fixed start cell (x, y) of every episode; None: sampled
     goal: tuple[int, int] | None = None  # a fixed goal cell (x, y), navigation only; None: sampled
-    last_move: bool = False  # the previous move (0..7, -1 after a reset) as a last observation column
+    last_move: bool = False  # the previous move (0..7, -1 after a reset) as an observation column
+    nearest_flag: bool = False  # navigation: 1 where nearer the goal than ever before in the episode, a last column
     shaping: float = 0.0  # navigation: potential-based shaping on the goal distance, cells^-1 (0: the paper's rewards)
     shaping_gamma: float = 1.0  # gamma_s of the shaping term; 1: a loop earns nothing (see the module docstring)
 
@@ -74,13 +80,18 @@ class GridParams:
 
     @property
     def obs_dim(self) -> int:
-        """Observation columns: the ranges, the goal's (``goal_dim``), the last move."""
-        return self.num_sensors + self.goal_dim + int(self.last_move)
+        """Observation columns: the ranges, the goal's (``goal_dim``), the last move, the nearest flag."""
+        return self.num_sensors + self.goal_dim + int(self.last_move) + int(self.nearest_flag)
 
     @property
     def move_column(self) -> int | None:
         """Column of the previous move in the observation (None without ``last_move``)."""
-        return self.obs_dim - 1 if self.last_move else None
+        return self.num_sensors + self.goal_dim if self.last_move else None
+
+    @property
+    def nearest_column(self) -> int | None:
+        """Column of the nearest flag in the observation, the last (None without ``nearest_flag``)."""
+        return self.obs_dim - 1 if self.nearest_flag else None
 
     def __post_init__(self):
         for name in ("start", "goal"):
@@ -92,10 +103,13 @@ class GridParams:
                 object.__setattr__(self, name, tuple(v))
         if self.goal is not None and self.task != "navigation":
             raise ValueError(f"a fixed goal needs task 'navigation', got task {self.task!r}")
-        if not isinstance(self.last_move, bool):
-            raise ValueError(f"last_move must be a bool, got {self.last_move!r}")
+        for name in ("last_move", "nearest_flag"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name} must be a bool, got {getattr(self, name)!r}")
         if self.task not in TASKS:
             raise ValueError(f"task must be one of {TASKS}, got {self.task!r}")
+        if self.nearest_flag and self.task != "navigation":
+            raise ValueError(f"nearest_flag needs the goal: task 'navigation', not {self.task!r}")
         check_shaping_params(self.shaping, self.shaping_gamma)
         if self.shaping and self.task != "navigation":
             raise ValueError(f"shaping needs the goal distance: task 'navigation', not {self.task!r}")
@@ -115,13 +129,18 @@ class GridParams:
 class GridState:
     """Per-robot state: ``xy`` int64 [B, 2] (cell x, y), ``goal`` int64 [B, 2], ``map_id`` int64
     [B], ``t`` int64 [B] (steps taken in the episode), ``last_move`` int64 [B] (the previous
-    move, -1 after a reset; None is read as -1 everywhere)."""
+    move, -1 after a reset; None is read as -1 everywhere); with ``GridParams.nearest_flag``
+    ``best_d2`` int64 [B] (the smallest squared goal distance of the episode so far, the current
+    cell's included) and ``nearest`` bool [B] (the current cell is nearer than every earlier
+    one), else None."""
 
     xy: torch.Tensor
     goal: torch.Tensor
     map_id: torch.Tensor
     t: torch.Tensor
     last_move: torch.Tensor | None = None
+    best_d2: torch.Tensor | None = None
+    nearest: torch.Tensor | None = None
 
     def moves(self) -> torch.Tensor:
         """``last_move``, with -1 where it is None."""
@@ -134,6 +153,9 @@ class GridState:
             a, b = getattr(self, f.name), getattr(other, f.name)
             if f.name == "last_move":
                 a, b = self.moves(), other.moves()
+            if a is None and b is None:  # no nearest flag
+                out[f.name] = None
+                continue
             m = mask.reshape(-1, *([1] * (a.ndim - 1)))
             out[f.name] = torch.where(m, b, a)
         return GridState(**out)
@@ -209,11 +231,15 @@ class GridWorld:
         lo = [0.0] * params.num_sensors + ([-1.0, -1.0, 0.0] if self.goal_dim else [])
         if params.last_move:
             lo, hi = lo + [-1.0], hi + [float(self.num_actions - 1)]
+        if params.nearest_flag:
+            lo, hi = lo + [0.0], hi + [1.0]
         if params.shaping:  # a step moves at most sqrt(2) step_size cells; a goal lies within goal_radius
             check_terminal_signs(params.shaping, params.shaping_gamma, params.goal_reward, params.collision_reward,
                                  params.goal_radius, math.sqrt(2) * params.step_size, diag, "this map")
         #: column of the previous move in the observation (None without ``params.last_move``)
         self.move_column = params.move_column
+        #: column of the nearest flag in the observation (None without ``params.nearest_flag``)
+        self.nearest_column = params.nearest_column
         self.obs_low = torch.tensor(lo, dtype=torch.float32, device=self.device)
         self.obs_high = torch.tensor(hi, dtype=torch.float32, device=self.device)
 
@@ -244,6 +270,8 @@ class GridWorld:
             cols += [torch.cos(bearing), torch.sin(bearing), dist]
         if self.params.last_move:
             cols.append(state.moves().to(torch.float32)[:, None])
+        if self.params.nearest_flag:
+            cols.append(state.nearest.to(torch.float32)[:, None])
         return cols[0] if len(cols) == 1 else torch.cat(cols, -1)
 
     # ------------------------------------------------------------------ pure dynamics
@@ -299,16 +327,22 @@ class GridWorld:
             goal = cand[torch.arange(n, device=dev), pick]
         else:
             goal = pick_rows(self._check_cells(goal, "goal", B, map_id, free=False))
+        # the nearest flag: the start is the nearest cell of the episode so far
+        best = (start - goal).square().sum(-1) if self.params.nearest_flag else None
         if rows is None:
             new = GridState(start, goal, map_id, torch.zeros(B, dtype=torch.int64, device=dev),
-                            torch.full((B,), -1, dtype=torch.int64, device=dev))
+                            torch.full((B,), -1, dtype=torch.int64, device=dev), best,
+                            None if best is None else torch.ones(B, dtype=torch.bool, device=dev))
         else:
             new = GridState(state.xy.index_put((rows,), start), state.goal.index_put((rows,), goal),
                             state.map_id.index_put((rows,), m), state.t.index_put((rows,), torch.zeros_like(rows)),
-                            state.moves().index_put((rows,), torch.full_like(rows, -1)))
+                            state.moves().index_put((rows,), torch.full_like(rows, -1)),
+                            None if best is None else state.best_d2.index_put((rows,), best),
+                            None if best is None else state.nearest.index_put((rows,), torch.ones_like(rows, dtype=torch.bool)))
         if rows is None or prev_obs is None:
             return new, self.observe(new)
-        sub = GridState(new.xy[rows], new.goal[rows], new.map_id[rows], new.t[rows], new.last_move[rows])
+        pick = lambda t: None if t is None else t[rows]  # noqa: E731
+        sub = GridState(*(pick(getattr(new, f.name)) for f in dataclasses.fields(GridState)))
         return new, prev_obs.index_put((rows,), self.observe(sub))
 
     def step(self, state: GridState, action: torch.Tensor):
@@ -328,6 +362,8 @@ class GridWorld:
         new = GridState(end, state.goal, state.map_id, t, action.to(torch.int64))
         if p.task == "navigation":
             d2 = (end - state.goal).square().sum(-1)
+            if p.nearest_flag:  # nearer than every earlier cell of the episode
+                new.nearest, new.best_d2 = d2 < state.best_d2, torch.minimum(d2, state.best_d2)
             reached = ~collided & (d2 <= p.goal_radius**2)
             reward = torch.where(collided, p.collision_reward, torch.where(reached, p.goal_reward, p.step_reward))
             if p.shaping:  # F = c (d - gamma_s d'), float32 (the squares are exact: integers < 2^24)

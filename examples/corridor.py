@@ -56,6 +56,7 @@ from qirl_envs.sensors import INFRARED, ULTRASONIC  # noqa: E402
 from qirl_torch import Hyperparameters, QLearning  # noqa: E402
 from qirl_torch.configs import config_hyperparameters, make_qirl  # noqa: E402
 from qirl_torch.evaluation import mean_ci, proportion_ci  # noqa: E402
+from qirl_torch.hyperparameters import step_size_schedule  # noqa: E402
 from qirl_torch.nav_runner import NavRunner  # noqa: E402
 
 METHODS = ("judged-action", "judged-boltzmann", "paper", "q-epsilon-greedy", "q-boltzmann")
@@ -221,11 +222,7 @@ def main(argv=None) -> list[str]:
         draw_curves(path, merged, f"Office corridor, room north {runs[0]['room']}, sensor noise x{runs[0]['noise']:g}")
         return [path]
     plan = office_floor_plan(target_room=("north", args.room))
-    half = args.checkpoints // 2
-
-    def eta_at(c: int) -> float:
-        """--eta-final: eta in the first half of the parts, then geometric down to --eta-final in the last part."""
-        return args.eta if c < half else args.eta * (args.eta_final / args.eta) ** ((c - half + 1) / (args.checkpoints - half))
+    etas = step_size_schedule(args.eta, args.eta_final, args.checkpoints)  # constant without --eta-final
 
     disc = RangeDiscretizer(6, sectors=None, edges=(0.5, 1.5), bearing_sectors=args.bearings, sensor_angles=SENSOR_ANGLES,
                             distance_edges=args.distance_edges or None)
@@ -251,7 +248,7 @@ def main(argv=None) -> list[str]:
         out = {"command": "python examples/corridor.py " + " ".join(os.sys.argv[1:] if argv is None else argv), "room": args.room, "noise": noise,
                "learners": L, "robots_per_learner": R, "frames": frames, "states": S, "machine": platform.processor() or platform.machine(),
                "torch": torch.__version__, "first_seed": args.seed, "eta": args.eta, "eta_final": args.eta_final,
-               "eta_per_part": [eta_at(c) for c in range(args.checkpoints)] if args.eta_final is not None else None, "shaping": args.shaping, "shaping_gamma": args.shaping_gamma, "methods": {}}
+               "eta_per_part": etas if args.eta_final is not None else None, "shaping": args.shaping, "shaping_gamma": args.shaping_gamma, "methods": {}}
         for name in args.methods:
             t0 = time.perf_counter()
             extra = {} if name.startswith("q-") else config_hyperparameters(name)  # k, phases; --epsilon wins
@@ -263,7 +260,7 @@ def main(argv=None) -> list[str]:
             curve, train, prev_e, prev_s, eval_s = [], [], torch.zeros(L), torch.zeros(L), 0.0
             for c in range(args.checkpoints):
                 if args.eta_final is not None:  # a step-size schedule: the part up to checkpoint c runs at eta_c
-                    runner.set_hyperparameters(dataclasses.replace(hp, eta=torch.full_like(hp.eta, eta_at(c))))
+                    runner.set_hyperparameters(dataclasses.replace(hp, eta=torch.full_like(hp.eta, etas[c])))
                 res = runner.run(max_steps=lock_steps)
                 e, s = res.episodes_done.float(), res.success.float().sum(1)
                 train.append(((s - prev_s) / (e - prev_e).clamp_min(1)).tolist())

@@ -41,6 +41,7 @@ explicit budget flags win over ``--quick``'s).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import platform
@@ -59,6 +60,7 @@ from qirl_torch import Hyperparameters, QLearning, probabilities  # noqa: E402
 from qirl_torch.baselines import selection_probabilities  # noqa: E402
 from qirl_torch.configs import config_hyperparameters, make_qirl  # noqa: E402
 from qirl_torch.evaluation import mean_ci, proportion_ci  # noqa: E402
+from qirl_torch.hyperparameters import step_size_schedule  # noqa: E402
 from qirl_torch.nav_runner import NavRunner  # noqa: E402
 
 METHODS = ("judged-action", "judged-boltzmann", "paper", "q-epsilon-greedy", "q-boltzmann")
@@ -102,24 +104,28 @@ def make_runner(name, map_name, task, L, steps, args, disc, pair=None, env_seed=
 
 def state_tag(args) -> str:
     """Suffix of the navigation parts' file names: "" for 2048 states, "_distN" with N distance bins,
-    "_bearN" with N != 8 bearing sectors, "_move" with the last move, "_es" with exploring starts, "_shapeC"
-    with shaping C."""
-    tag = f"_dist{len(args.distance_edges) + 1}" if args.distance_edges else ""
-    return (tag + (f"_bear{args.bearings}" if args.bearings != 8 else "") + ("_move" if args.last_move else "")
+    "_blockedE" with a blocked edge E != 10 cells, "_bearN" with N != 8 bearing sectors, "_move" with the last move, "_nearest" with the nearest flag, "_es" with exploring starts, "_shapeC"
+    with shaping C, "_etatoE" with a step-size schedule."""
+    tag = (f"_dist{len(args.distance_edges) + 1}" if args.distance_edges else "") + (
+        f"_blocked{args.blocked_edge:g}" if args.blocked_edge != 10 else "")
+    return (tag + (f"_bear{args.bearings}" if args.bearings != 8 else "") + ("_move" if args.last_move else "") + ("_nearest" if args.nearest else "")
             + ("_es" if args.train_starts == "free" else "") + (f"_shape{args.shaping:g}" if args.shaping else "")
-            + (f"g{args.shaping_gamma:g}" if args.shaping and args.shaping_gamma != 1 else ""))
+            + (f"g{args.shaping_gamma:g}" if args.shaping and args.shaping_gamma != 1 else "")
+            + (f"_etato{args.eta_final:g}" if args.eta_final is not None else ""))
 
 
 def navigation_discretizer(args) -> RangeDiscretizer:
-    """8 sectors x blocked/free (edge 10 cells) x ``--bearings`` goal-bearing sectors (default 8), x
-    ``--distance-edges`` bins, x 9 previous-move bins with ``--last-move`` (the observation's last column)."""
-    return RangeDiscretizer(16, edges=(10.0,), bearing_sectors=args.bearings, distance_edges=args.distance_edges or None,
-                            move_column=nav_params(args).move_column)
+    """8 sectors x blocked/free (edge ``--blocked-edge``, default 10 cells) x ``--bearings`` goal-bearing sectors (default 8), x
+    ``--distance-edges`` bins, x 9 previous-move bins with ``--last-move``, x 2 with ``--nearest`` (the nearest flag)."""
+    params = nav_params(args)
+    return RangeDiscretizer(16, edges=(args.blocked_edge,), bearing_sectors=args.bearings, distance_edges=args.distance_edges or None,
+                            move_column=params.move_column, nearest_column=params.nearest_column)
 
 
 def nav_params(args, **kwargs) -> GridParams:
-    """The navigation task's parameters: ``--nav-limit``, ``--last-move``, and ``kwargs``."""
-    return GridParams(task="navigation", max_steps=args.nav_limit, last_move=args.last_move, shaping=args.shaping,
+    """The navigation task's parameters: ``--nav-limit``, ``--last-move``, ``--nearest``, and ``kwargs``."""
+    return GridParams(task="navigation", max_steps=args.nav_limit, last_move=args.last_move,
+                      nearest_flag=getattr(args, "nearest", False), shaping=args.shaping,
                       shaping_gamma=args.shaping_gamma, **kwargs)
 
 
@@ -230,7 +236,7 @@ def fig6(args, written) -> dict:
     print(f"Fig. 6, obstacle avoidance: {L} seeds x {T:.0e} steps per method and map, {disc.num_states} states, "
           f"time limit {args.wander_limit}")
     out = {}
-    for map_name in MAPS:
+    for map_name in args.maps:
         fig, axes = plt.subplots(1, 3, figsize=(15, 3.9))
         for name in args.methods:
             t0 = time.perf_counter()
@@ -336,7 +342,7 @@ def fig7(args, written) -> dict:
     print(f"Fig. 7, navigation with a fixed start and goal: {L} seeds x {T:.0e} steps per method and map, "
           f"{disc.num_states} states, time limit {args.nav_limit}, eta {args.eta}")
     out = {}
-    for map_name in MAPS:
+    for map_name in args.maps:
         start, goal = PAIRS[map_name]
         fig_c, ax_c = plt.subplots(1, 2, figsize=(11, 3.8))
         rows = (len(args.methods) + 1) // 2
@@ -350,7 +356,9 @@ def fig7(args, written) -> dict:
             world = runner.core
             at_start = lambda n: torch.tensor([start], dtype=torch.int64).expand(n, 2)  # noqa: E731
             x, greedy_curve = [], []
-            for c in range(checks):
+            for c, eta in enumerate(step_size_schedule(args.eta, args.eta_final, checks)):
+                if args.eta_final is not None:  # the part up to checkpoint c runs at eta_c
+                    runner.set_hyperparameters(dataclasses.replace(runner.hp, eta=torch.full_like(runner.hp.eta, eta)))
                 runner.run(max_steps=T // checks)
                 g = greedy_rollout(world, runner.greedy_actions(), disc, torch.arange(L), torch.Generator().manual_seed(0),
                                    args.nav_limit, start=at_start(L))
@@ -442,6 +450,14 @@ def jittered_starts(world: GridWorld, n: int, radius: int, gen: torch.Generator,
     return torch.stack(out)
 
 
+def loop_histogram(loop_cells: list) -> dict:
+    """``{"2": n2, "3-4": n, "5-10": n, "11-40": n}``: greedy runs that hit the time limit, by the distinct
+    cells of their last 40 positions (:func:`greedy_rollout`'s ``loop_cells``; None entries ended earlier)."""
+    cells = [c for c in loop_cells if c is not None]
+    bins = {"2": (1, 2), "3-4": (3, 4), "5-10": (5, 10), "11-40": (11, 40)}
+    return {k: sum(lo <= c <= hi for c in cells) for k, (lo, hi) in bins.items()}
+
+
 def episode_ends(res) -> dict:
     """How the recorded training episodes ended: counts of goal, collision and time limit."""
     e = res.episodes_done
@@ -467,8 +483,9 @@ def random_pairs(args, written) -> dict:
     print(f"Random starts and goals: {L} seeds x {T:.0e} steps per method and map, {disc.num_states} states; greedy "
           f"success on {P} held-out start-goal pairs per map")
     out = {}
-    fig, axes = plt.subplots(1, 2, figsize=(11, 3.8))
-    for k, map_name in enumerate(MAPS):
+    fig, axes = plt.subplots(1, len(args.maps), figsize=(5.5 * len(args.maps), 3.8), squeeze=False)
+    axes = axes[0]
+    for k, map_name in enumerate(args.maps):
         params = nav_params(args)
         world = GridWorld(map_name, params)
         # held-out pairs: another generator than the training env's (seed 0)
@@ -478,11 +495,14 @@ def random_pairs(args, written) -> dict:
             t0 = time.perf_counter()
             runner = make_runner(name, map_name, "navigation", L, T, args, disc)
             x, curve = [], []
-            for c in range(checks):
+            for c, eta in enumerate(step_size_schedule(args.eta, args.eta_final, checks)):
+                if args.eta_final is not None:  # the part up to checkpoint c runs at eta_c
+                    runner.set_hyperparameters(dataclasses.replace(runner.hp, eta=torch.full_like(runner.hp.eta, eta)))
                 runner.run(max_steps=T // checks)
                 learner = torch.arange(L).repeat_interleave(P)
                 g = greedy_rollout(world, runner.greedy_actions(), disc, learner, torch.Generator().manual_seed(0),
-                                   args.nav_limit, start=starts.repeat(L, 1), goal=goals.repeat(L, 1))
+                                   args.nav_limit, start=starts.repeat(L, 1), goal=goals.repeat(L, 1),
+                                   keep_paths=c == checks - 1)
                 x.append(runner.counter)
                 curve.append(g["success"].reshape(L, P).double().mean(1).numpy())
             wall = time.perf_counter() - t0
@@ -491,13 +511,15 @@ def random_pairs(args, written) -> dict:
                                 args.nav_limit, start=starts.repeat(L, 1), goal=goals.repeat(L, 1))
             r = {"wall_s": wall, "frames": x, "curve": curve.tolist(), "held_out_success": mean_ci(curve[:, -1]),
                  "held_out_collisions": float(g["collided"].double().mean()), "open_fraction": g["open_fraction"],
+                 # greedy runs that hit the time limit, by the distinct cells of their last 40 positions (2: a 2-cycle)
+                 "time_limit_loops": loop_histogram(g["loop_cells"]),
                  "own_policy_held_out_success": mean_ci(go["success"].reshape(L, P).double().mean(1).numpy()),
                  "own_policy_held_out_collisions": float(go["collided"].double().mean())}
             out.setdefault(map_name, {})[name] = r
             print(f"  {map_name:9s} {name:17s} greedy success on held-out pairs {fmt_ci(r['held_out_success'], 3)} "
                   f"(collided {r['held_out_collisions']:.3f}; steps in the open-field state {r['open_fraction']:.2f}); "
                   f"own (sampled) policy {fmt_ci(r['own_policy_held_out_success'], 3)} (collided "
-                  f"{r['own_policy_held_out_collisions']:.3f})  "
+                  f"{r['own_policy_held_out_collisions']:.3f}); time-limit loops by distinct cells {r['time_limit_loops']}  "
                   f"({wall:.0f} s)", flush=True)
             m, lo, hi = band(curve)
             axes[k].plot(x, m, color=COLORS[name], label=LABELS[name])
@@ -528,11 +550,55 @@ def bearing_follower(disc: RangeDiscretizer, order=(0, -1, 1, -2, 2, -3, 3, 4)) 
     return action[None]
 
 
+def _free_first(free: torch.Tensor, base: torch.Tensor, order) -> torch.Tensor:
+    """Per state, the first move ``(base + o) % 8`` over ``o`` in ``order`` whose sector reads free
+    (``free`` bool ``[S, 8]``; ``order`` ints, or int64 ``[S]`` tensors per state), else ``base``."""
+    action = base.clone()
+    for o in reversed(order):
+        k = (base + o) % 8
+        action = torch.where(free.gather(1, k[:, None]).squeeze(1), k, action)
+    return action
+
+
+def memory_followers(disc: RangeDiscretizer) -> dict:
+    """Hand-written policies that read the previous move (``--last-move``) and the nearest flag
+    (``--nearest``), int64 ``[1, S]`` each, over the learners' own states (8 bearing sectors):
+
+    * ``slide keeper`` (needs the move): the bearing sector's move if it reads free; else the
+      previous move if it reads free and points within 90 degrees of the bearing (keep sliding
+      along the obstacle); else the first free sector next to the bearing (clockwise first).
+    * ``bug follower`` (needs both): the slide keeper while the robot is nearer the goal than ever
+      before (the flag set); else follow the obstacle: the previous move if free, else the free
+      move nearest to it, turning towards the goal's side first (a Bug algorithm's wall following
+      with its leave condition).
+    Not learned: they show what memoryless tables over these states can reach."""
+    out = {}
+    if disc.move_column is None or disc.bearing_sectors != 8:
+        return out
+    S = torch.arange(disc.num_states)
+    bins, bearing = disc.decode(S)
+    move = disc.decode_move(S) - 1  # -1: none (after a reset)
+    free = bins == disc.num_bins - 1
+    free_at = lambda k: free.gather(1, (k % 8)[:, None]).squeeze(1)  # noqa: E731
+    m = move.clamp_min(0)
+    offset = ((m - bearing + 4) % 8) - 4  # the previous move, in sectors from the bearing
+    slide = (move >= 0) & free_at(m) & (offset.abs() <= 2)
+    keeper = torch.where(free_at(bearing), bearing,
+                         torch.where(slide, m, _free_first(free, bearing, (-1, 1, -2, 2, -3, 3, 4))))
+    out["slide keeper"] = keeper[None]
+    if disc.nearest_column is not None:
+        turn = torch.where(offset > 0, -1, 1)  # towards the goal's side of the previous move
+        follow = _free_first(free, m, [0 * turn, turn, 2 * turn, 3 * turn, -turn, -2 * turn, -3 * turn, 4 + 0 * turn])
+        nearest = disc.decode_nearest(S) == 1
+        out["bug follower"] = torch.where(nearest | (move < 0), keeper, follow)[None]
+    return out
+
+
 def reference(args, written) -> dict:
     disc = navigation_discretizer(args)
     policy, out = bearing_follower(disc), {}
     print(f"Reference (not learned): the bearing follower over the same {disc.num_states} states")
-    for map_name in MAPS:
+    for map_name in args.maps:
         start, goal = PAIRS[map_name]
         world = GridWorld(map_name, nav_params(args, start=start, goal=goal))
         g = greedy_rollout(world, policy, disc, torch.zeros(1, dtype=torch.int64), torch.Generator().manual_seed(0),
@@ -553,6 +619,17 @@ def reference(args, written) -> dict:
         print(f"  {map_name:9s} fixed pair: {'goal' if r['fixed_success'] else 'failed'} in {r['fixed_steps']} steps "
               f"({r['open_fraction']:.2f} of them in the open-field state); jittered starts {fmt_ci(r['jittered_success'], 2)}; "
               f"100 held-out random pairs {fmt_ci(r['random_pairs_success'], 2)} (collided {r['random_pairs_collided']:.2f})")
+        for name, memory_policy in memory_followers(disc).items():  # with --last-move (and --nearest)
+            gm = greedy_rollout(rw, memory_policy, disc, torch.zeros(100, dtype=torch.int64), torch.Generator().manual_seed(0),
+                                args.nav_limit, start=state.xy, goal=state.goal, keep_paths=True)
+            r.setdefault("memory_policies", {})[name] = {
+                "random_pairs_success": proportion_ci(int(gm["success"].sum()), 100),
+                "random_pairs_collided": float(gm["collided"].double().mean()),
+                "time_limit_loops": loop_histogram(gm["loop_cells"])}
+            mr = r["memory_policies"][name]
+            print(f"  {map_name:9s} {name} (hand-written, reads the memory): 100 held-out random pairs "
+                  f"{fmt_ci(mr['random_pairs_success'], 2)} (collided {mr['random_pairs_collided']:.2f}; time-limit loops "
+                  f"by distinct cells {mr['time_limit_loops']})")
         fig, ax = plt.subplots(figsize=(6, 4.4))
         draw_paths(ax, world, g["paths"], ["goal" if r["fixed_success"] else "time limit"], start, goal,
                    f"bearing follower (hand-written), {map_name} map: {r['fixed_steps']} steps")
@@ -578,6 +655,10 @@ def main(argv=None) -> list[str]:
                              "in about 4 minutes on 2 cores")
     parser.add_argument("--seeds", type=int, default=10, help="learners (seeds) per method")
     parser.add_argument("--eta", type=float, default=0.1, help="learning rate (the paper: 0.01)")
+    parser.add_argument("--eta-final", type=float, default=None,
+                        help="fig7/random: a step-size schedule, --eta in the first half of the checkpoint parts, then "
+                             "geometric down to this in the last part (NavRunner.set_hyperparameters; suffix _etatoE; "
+                             "default: constant --eta)")
     parser.add_argument("--epsilon", type=float, default=0.1, help="epsilon (epsilon-greedy; judged-action's floor)")
     parser.add_argument("--tau", type=float, default=1.0, help="Boltzmann temperature")
     parser.add_argument("--wander-steps", type=float, default=None, help="frames per learner, Fig. 6 (default 1e6; quick 1e5)")
@@ -589,11 +670,17 @@ def main(argv=None) -> list[str]:
     parser.add_argument("--distance-edges", type=lambda v: tuple(float(x) for x in v.split(",") if x), default=(),
                         help="goal-distance bin edges in cells, comma-separated, for fig7/random/reference "
                              "(default none: 2048 states; e.g. 25,50,100,150,200,300,400: 8 bins, 16384 states)")
+    parser.add_argument("--maps", nargs="+", default=list(MAPS), choices=MAPS, help="maps (default both)")
+    parser.add_argument("--blocked-edge", type=float, default=10.0,
+                        help="fig7/random/reference: a sector reads blocked below this range in cells (default 10)")
     parser.add_argument("--bearings", type=int, default=8,
                         help="goal-bearing sectors of the discretiser for fig7/random/reference (default 8)")
     parser.add_argument("--last-move", action="store_true",
                         help="fig7/random: the robot's previous move in the observation and the state (x 9 states; "
                              "GridParams(last_move=True))")
+    parser.add_argument("--nearest", action="store_true",
+                        help="fig7/random: the nearest flag in the observation and the state (x 2 states; 1 where the "
+                             "robot is nearer the goal than ever before in the episode, GridParams(nearest_flag=True))")
     parser.add_argument("--shaping", type=float, default=0.0,
                         help="navigation: shaping on the goal distance, reward + C (d - gamma_s d') in training "
                              "(GridParams.shaping; default 0, the paper's rewards)")

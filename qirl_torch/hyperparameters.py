@@ -137,3 +137,19 @@ class Hyperparameters:
 
     def state_dict(self) -> dict[str, torch.Tensor]:
         return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+def step_size_schedule(eta: float, eta_final: float | None, parts: int) -> list[float]:
+    """A step-size schedule over ``parts`` equal parts of a run, for ``NavRunner.set_hyperparameters``
+    between parts: ``eta`` in the first ``parts // 2`` parts, then geometric down to ``eta_final``
+    in the last part (``eta_c = eta (eta_final / eta)^((c - h + 1) / (parts - h))``, h = parts // 2).
+    ``eta_final`` None: constant ``eta``. Both must be in (0, 1]."""
+    if not isinstance(parts, int) or parts < 1:
+        raise ValueError(f"parts must be an int >= 1, got {parts!r}")
+    for name, v in (("eta", eta), ("eta_final", eta if eta_final is None else eta_final)):
+        if not (isinstance(v, (int, float)) and 0 < v <= 1):
+            raise ValueError(f"{name} must be in (0, 1], got {v!r}")
+    if eta_final is None:
+        return [float(eta)] * parts
+    h = parts // 2
+    return [float(eta) if c < h else float(eta * (eta_final / eta) ** ((c - h + 1) / (parts - h))) for c in range(parts)]

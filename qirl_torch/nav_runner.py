@@ -198,6 +198,13 @@ class NavRunner:
             if d.move_column != core.move_column or d.num_moves != core.num_actions:
                 raise ValueError(f"the discretizer reads {d.num_moves} moves from column {d.move_column}, the env "
                                  f"writes {core.num_actions} moves to column {core.move_column}")
+        if d.nearest_column is not None:
+            if not self.grid or not core.params.nearest_flag:
+                raise ValueError("nearest_column needs the nearest flag in the observation: a grid env with "
+                                 "GridParams(nearest_flag=True)")
+            if d.nearest_column != core.nearest_column:
+                raise ValueError(f"the discretizer reads the nearest flag from column {d.nearest_column}, the env "
+                                 f"writes it to column {core.nearest_column}")
 
     def _fixed_cell(self, cell, name):
         """The env's fixed start / goal cell (GridParams.start, .goal), a private int64 [2] copy the
@@ -220,7 +227,7 @@ class NavRunner:
                        n_ranges=d.num_ranges, n_sectors=d.num_sectors, n_edges=d.edges.numel(),
                        bearing_sectors=d.bearing_sectors, range_states=d.range_states, max_steps=p.max_steps,
                        n_dist_edges=0 if d.distance_edges is None else d.distance_edges.numel(),
-                       move_bins=d.move_bins,
+                       move_bins=d.move_bins, nearest_bins=d.nearest_bins,
                        step_reward=float(p.step_reward), goal_reward=float(p.goal_reward),
                        collision_reward=float(p.collision_reward),
                        shaping=float(p.shaping), shaping_gamma=float(p.shaping_gamma))
@@ -239,6 +246,8 @@ class NavRunner:
                            fixed_start=self._fixed_cell(core.start, "start"), fixed_goal=self._fixed_cell(core.goal, "goal"))
             self.env_state = {"xy": torch.zeros(B, 2, dtype=i64), "goal": torch.zeros(B, 2, dtype=i64),
                               "map_id": torch.zeros(B, dtype=i64), "t": torch.zeros(B, dtype=i64)}
+            if p.nearest_flag:  # the env tracks it whether the discretiser reads it or not
+                self.env_state.update(best_d2=torch.zeros(B, dtype=i64), nearest=torch.zeros(B, dtype=u8))
             self._reset_u = torch.zeros(B, 17, dtype=f64)
             tensors.update(reset_u64=self._reset_u)
         else:
@@ -449,7 +458,8 @@ class NavRunner:
         disc = (f"sectors={d.members.int().tolist()} edges={d.edges.tolist()} bearing_sectors={d.bearing_sectors} "
                 f"bearing_columns={list(d.bearing_columns)} distance_edges="
                 f"{None if d.distance_edges is None else d.distance_edges.tolist()} distance_column={d.distance_column} "
-                f"move_column={d.move_column} num_moves={d.num_moves}")
+                f"move_column={d.move_column} num_moves={d.num_moves}"
+                + ("" if d.nearest_column is None else f" nearest_column={d.nearest_column}"))
         return {"algorithm": algorithm_fingerprint(self.algorithm), "env": type(self.core).__name__,
                 "params": repr(self.core.params),
                 "world": self._world_digest,
@@ -536,6 +546,9 @@ class NavRunner:
             B, m = self.batch_size, es["map_id"]
             self.core._check_cells(es["xy"], f"{where}['xy']", B, m, free=True)
             self.core._check_cells(es["goal"], f"{where}['goal']", B, m, free=False)
+            if "best_d2" in es:  # read in comparisons only; checked all the same
+                _check_interval(es["best_d2"], f"{where}['best_d2']", 0, self.core.width ** 2 + self.core.height ** 2)
+                _check_interval(es["nearest"], f"{where}['nearest']", 0, 1)
         else:
             for key in ("pose", "odom"):
                 _check_finite(es[key], f"{where}[{key!r}]")

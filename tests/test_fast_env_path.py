@@ -57,6 +57,10 @@ ENVS_DISTANCE = {
     # shaping on the goal distance (GridParams.shaping): the rewards agree to 1e-4 (ATen's sqrt rounds differently)
     "navigation-shaping": (lambda B, seed: GridNavEnv(B, task="navigation", max_steps=30, min_goal_distance=0.0,
                                                       goal_radius=60.0, shaping=0.25, seed=seed), NAV_DIST),
+    # the nearest flag (GridParams.nearest_flag) beside the previous move: the env's best distance and flag
+    "navigation-nearest": (lambda B, seed: GridNavEnv(B, task="navigation", max_steps=30, min_goal_distance=0.0,
+                                                      goal_radius=60.0, last_move=True, nearest_flag=True, seed=seed),
+                           RangeDiscretizer(16, edges=(10.0,), bearing_sectors=8, move_column=19, nearest_column=20)),
     "wander-move": (lambda B, seed: GridNavEnv(B, maps="clustered", task="wander", max_steps=40, last_move=True,
                                                seed=seed), RangeDiscretizer(16, edges=(10.0,), move_column=16)),
     # shaping on the room-centre distance (CorridorParams.shaping), gamma_s < 1 so that turns on the spot shape too
@@ -109,6 +113,10 @@ def test_matches_env_runner_step_by_step(env_name, alg):
         assert bool((rewards != -1).all()) and bool((ra.terminated & ~ra.success).any())
     if disc.move_column is not None:  # every move bin, "none" (after a reset) included, was entered
         assert disc.decode_move(torch.cat(seen)).unique().numel() == 9
+    if disc.nearest_column is not None:  # both flag values were entered, and the kernel tracks the env's distance
+        assert disc.decode_nearest(torch.cat(seen)).unique().numel() == 2
+        assert torch.equal(fast.env_state["best_d2"], oracle.env.state.best_d2)
+        assert torch.equal(fast.env_state["nearest"].bool(), oracle.env.state.nearest)
     for key in ("steps", "returns", "success", "terminated", "episodes_done"):
         if key == "returns" and env_name in SHAPED:
             torch.testing.assert_close(ra.returns, rb.returns, rtol=0, atol=1e-3)
@@ -383,3 +391,19 @@ def test_move_bins_need_the_move_column():
     with pytest.raises(ValueError, match="a grid env with"):
         NavRunner(CorridorEnv(2, seed=0), make_qirl("judged-action"), hp, 5,
                   RangeDiscretizer(6, sectors=None, edges=(0.5, 1.5), sensor_angles=ANGLES, move_column=6))
+
+
+def test_step_size_schedule():
+    """The examples' step-size schedule: eta for the first half of the parts, then geometric down to
+    eta_final in the last part (a plain loop of the formula); constant without eta_final; errors."""
+    from qirl_torch.hyperparameters import step_size_schedule
+
+    assert step_size_schedule(0.1, None, 3) == [0.1, 0.1, 0.1]
+    got = step_size_schedule(0.1, 0.01, 8)
+    want = [0.1] * 4 + [0.1 * 0.1 ** (j / 4) for j in (1, 2, 3, 4)]
+    assert got == pytest.approx(want, rel=1e-12) and got[-1] == pytest.approx(0.01, rel=1e-12)
+    assert step_size_schedule(0.1, 0.01, 1) == pytest.approx([0.01])  # one part: the final value
+    for bad, match in (((0.1, 0.01, 0), "parts"), ((0.0, 0.01, 4), "eta must"), ((0.1, float("nan"), 4), "eta_final"),
+                       ((0.1, 2.0, 4), "eta_final")):
+        with pytest.raises(ValueError, match=match):
+            step_size_schedule(*bad)

@@ -397,6 +397,51 @@ def test_last_move_in_the_observation():
         GridParams(last_move=1)
 
 
+def test_nearest_flag_by_hand():
+    """GridParams.nearest_flag: 1 after a reset and where the goal distance is below every earlier one
+    of the episode (strictly), else 0; the last column, after the previous move; partial resets."""
+    w = GridWorld("sparse", GridParams(last_move=True, nearest_flag=True, start=(300, 120), goal=(300, 150)))
+    assert w.obs_dim == 21 and w.move_column == 19 and w.nearest_column == 20
+    assert (w.obs_low[-1], w.obs_high[-1]) == (0.0, 1.0)
+    g = torch.Generator().manual_seed(0)
+    state, obs = w.reset(2, g)
+    assert obs[:, 20].tolist() == [1.0, 1.0] and state.best_d2.tolist() == [900, 900]
+    north, south = torch.tensor([2, 2]), torch.tensor([6, 6])
+    flags, best = [], []
+    for action in (north, south, north, north):  # distances 26, 30, 26, 22
+        state, obs, _, term, trunc = w.step(state, action)
+        assert not bool((term | trunc).any())
+        flags.append(obs[0, 20].item())
+        best.append(int(state.best_d2[0]))
+    assert flags == [1.0, 0.0, 0.0, 1.0] and best == [676, 676, 676, 484]
+    assert obs[0, 19].item() == 2.0  # the previous move is still there
+    plain = GridWorld("sparse", GridParams(last_move=True, start=(300, 120), goal=(300, 150)))
+    assert torch.equal(obs[:, :20], plain.observe(GridState(state.xy, state.goal, state.map_id, state.t, state.last_move)))
+    state, obs, *_ = w.step(state, south)
+    assert obs[:, 20].tolist() == [0.0, 0.0]
+    mask = torch.tensor([False, True])
+    again, obs2 = w.reset(2, g, state=state, mask=mask, prev_obs=obs)
+    assert obs2[:, 20].tolist() == [0.0, 1.0] and again.best_d2.tolist() == [484, 900]
+    assert torch.equal(obs2, w.observe(again))
+    kept = state.where(torch.tensor([False, True]), again)  # where() carries the flag and the distance
+    assert kept.best_d2.tolist() == [484, 900] and kept.nearest.tolist() == [False, True]
+    d = RangeDiscretizer(16, edges=(10.0,), bearing_sectors=8, move_column=19, nearest_column=20)
+    assert d.num_states == 2**8 * 8 * 9 * 2 and d.decode_nearest(d(obs2)).tolist() == [0, 1]
+    assert torch.equal(d(obs2) % (2**8 * 8 * 9), RangeDiscretizer(16, edges=(10.0,), bearing_sectors=8,
+                                                                    move_column=19)(obs2[:, :20]))
+    for params in (GridParams(nearest_flag=True), GridParams(last_move=True, nearest_flag=True)):
+        world = GridWorld("sparse", params)
+        assert params.obs_dim == world.observe(world.reset(2, g)[0]).shape[-1] == params.nearest_column + 1
+    with pytest.raises(ValueError, match="nearest_flag must be a bool, got 1"):
+        GridParams(nearest_flag=1)
+    with pytest.raises(ValueError, match="nearest_flag needs the goal: task 'navigation', not 'wander'"):
+        GridParams(task="wander", nearest_flag=True)
+    with pytest.raises(ValueError, match="nearest_column must be None or an int >= 0, got -1"):
+        RangeDiscretizer(nearest_column=-1)
+    with pytest.raises(ValueError, match="nearest column 20"):
+        d(torch.zeros(2, 20))
+
+
 def test_discretizer_move_bins_against_a_loop():
     """Move bins: the index against a plain loop over the mixed radix, clamping, and the round trip."""
     d = RangeDiscretizer(16, sectors=4, edges=(5.0, 15.0), bearing_sectors=8, distance_edges=(50.0,), move_column=19)

@@ -26,6 +26,10 @@ SETUPS = {  # name -> (env factory, discretiser, robots per learner)
     "grid-robots": (lambda B: GridNavEnv(B, task="navigation", max_steps=30, min_goal_distance=0.0,
                                          goal_radius=60.0, seed=4), NAV, 2),
     "corridor": (lambda B: CorridorEnv(B, max_steps=40, odometry_noise=0.05, seed=4), CORRIDOR, 2),
+    # the nearest flag: the env's best distance and flag are robot state a resume needs
+    "grid-nearest": (lambda B: GridNavEnv(B, task="navigation", max_steps=30, min_goal_distance=0.0, goal_radius=60.0,
+                                          last_move=True, nearest_flag=True, seed=4),
+                     RangeDiscretizer(16, edges=(10.0,), bearing_sectors=8, move_column=19, nearest_column=20), 1),
 }
 
 
@@ -47,7 +51,8 @@ def assert_same_runner(a, b):
     assert torch.equal(a.env.generator.get_state(), b.env.generator.get_state())
 
 
-@pytest.mark.parametrize("name,alg", [("grid", "judged-boltzmann"), ("grid-robots", "q"), ("corridor", "judged-action")])
+@pytest.mark.parametrize("name,alg", [("grid", "judged-boltzmann"), ("grid-robots", "q"), ("corridor", "judged-action"),
+                                      ("grid-nearest", "judged-action")])
 def test_resume_goes_on_exactly(tmp_path, name, alg):
     path = os.path.join(tmp_path, "nav.pt")
     whole = make(name, alg)
@@ -138,3 +143,18 @@ def test_other_setups_and_files_are_refused(tmp_path):
         fh.write(b"not a checkpoint")
     with pytest.raises(CheckpointError, match="truncated or not a qirl-torch checkpoint"):
         make("grid").load_checkpoint(bad)
+
+
+@pytest.mark.parametrize("key,value,match", [
+    ("best_d2", -1, r"\['best_d2'\] must lie in \[0, 520000\], got -1"),
+    ("nearest", 2, r"\['nearest'\] must lie in \[0, 1\], got 2"),
+])
+def test_bad_nearest_state_is_refused(key, value, match):
+    src = make("grid-nearest")
+    src.run(max_steps=25)
+    target = make("grid-nearest")
+    target.run(max_steps=5)
+    before = {k: t.clone() for k, t in target.env_state.items()}
+    with pytest.raises(ValueError, match=match):
+        target.load_state_dict(corrupted(src.state_dict(), "env_state", key, 0, value))
+    assert all(torch.equal(target.env_state[k], t) for k, t in before.items())

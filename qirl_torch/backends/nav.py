@@ -30,14 +30,14 @@ class _NavJob(ctypes.Structure):
     _fields_ = ([(n, _i64) for n in ("B", "R", "E", "env", "n_ranges", "n_sectors")] + [("members", _ptr)]
                 + [("n_edges", _i64), ("edges", _ptr), ("radix", _ptr), ("bearing_sectors", _i64),
                    ("range_states", _i64), ("n_dist_edges", _i64), ("dist_edges", _ptr), ("move_bins", _i64),
-                   ("max_steps", _i64)]
+                   ("nearest_bins", _i64), ("max_steps", _i64)]
                 + [(n, _f64) for n in ("step_reward", "goal_reward", "collision_reward", "survive_reward", "shaping",
                                        "shaping_gamma")]
                 + [(n, _i64) for n in ("task", "M", "H", "W", "n_path", "n_free")]
                 + [(n, _ptr) for n in ("cspace", "range_table", "paths", "free_cells", "free_counts")]
                 + [(n, _f64) for n in ("goal_radius_sq", "min_goal_distance")]
                 + [(n, _ptr) for n in ("fixed_start", "fixed_goal")]
-                + [(n, _ptr) for n in ("xy", "goal", "map_id")]
+                + [(n, _ptr) for n in ("xy", "goal", "map_id", "best_d2", "nearest")]
                 + [("n_seg", _i64), ("seg", _ptr), ("commands", _ptr), ("P", _i64), ("sensor_angles", _ptr),
                    ("n_sub", _i64)]
                 + [(n, _f64) for n in ("dt", "robot_radius", "wheel_base", "odometry_noise")]

@@ -47,10 +47,11 @@ enum { TASK_NAVIGATION = 0, TASK_WANDER = 1 };
     F(int64_t, B) F(int64_t, R) F(int64_t, E) F(int64_t, env)                                                \
     /* discretiser: N ranges; members [n_sectors, N]; edges [n_edges] float32; radix [n_sectors];            \
        G bearing sectors (0: none); range_states = K^n_sectors; goal-distance edges [n_dist_edges] float32  \
-       (0: no distance bins); move_bins (1: none; A + 1: the grid robot's previous move + 1) */             \
+       (0: no distance bins); move_bins (1: none; A + 1: the grid robot's previous move + 1); nearest_bins \
+       (1: none; 2: the grid robot nearer the goal than ever before in its episode, GridParams.nearest_flag) */ \
     F(int64_t, n_ranges) F(int64_t, n_sectors) F(const uint8_t *, members) F(int64_t, n_edges)               \
     F(const float *, edges) F(const int64_t *, radix) F(int64_t, bearing_sectors) F(int64_t, range_states)   \
-    F(int64_t, n_dist_edges) F(const float *, dist_edges) F(int64_t, move_bins)                              \
+    F(int64_t, n_dist_edges) F(const float *, dist_edges) F(int64_t, move_bins) F(int64_t, nearest_bins)     \
     /* rewards, time limit; potential-based shaping c, gamma_s (Grid/CorridorParams.shaping; 0: none) */  \
     F(int64_t, max_steps) F(double, step_reward) F(double, goal_reward) F(double, collision_reward)           \
     F(double, survive_reward) F(double, shaping) F(double, shaping_gamma)                                    \
@@ -62,8 +63,9 @@ enum { TASK_NAVIGATION = 0, TASK_WANDER = 1 };
     F(double, min_goal_distance)                                                                             \
     /* a fixed start / goal cell [2] of every episode (GridParams.start, .goal), or none */                 \
     F(const int64_t *, fixed_start) F(const int64_t *, fixed_goal)                                           \
-    /* grid state: xy [B, 2], goal [B, 2], map_id [B] */                                                     \
-    F(int64_t *, xy) F(int64_t *, goal) F(const int64_t *, map_id)                                           \
+    /* grid state: xy [B, 2], goal [B, 2], map_id [B]; with nearest_bins 2 the episode's smallest squared   \
+       goal distance best_d2 [B] and the nearest flag [B] (GridState.best_d2, .nearest), else none */        \
+    F(int64_t *, xy) F(int64_t *, goal) F(const int64_t *, map_id) F(int64_t *, best_d2) F(uint8_t *, nearest) \
     /* corridor: segments [n_seg, 5] float32 (ax, ay, ex, ey, 1 / |e|^2), commands [A, 2], P sensor angles,  \
        n_sub collision substeps, target room bounds shrunk by the radius [4] (x0, x1, y0, y1), goal [2],   \
        start pose [3], start jitter [3], sensor models (min, max, sigma_abs, sigma_rel, dropout) */          \
@@ -105,9 +107,9 @@ static inline int64_t nav_bucket(const float *edges, int64_t n, float x) {
 }
 
 /* RangeDiscretizer.__call__ on one observation: ranges [n_ranges], the goal bearing's (cos b, sin b),
-   the goal distance and the previous move (-1: none) */
+   the goal distance, the previous move (-1: none) and the nearest flag (0 or 1) */
 static int64_t nav_discretise(const NavJob *nv, const float *ranges, float cos_b, float sin_b, float dist,
-                              int64_t move) {
+                              int64_t move, int64_t nearest) {
     int64_t index = 0, N = nv->n_ranges;
     for (int64_t j = 0; j < nv->n_sectors; j++) {
         float mn = INFINITY; /* masked_fill(inf).amin: NaN propagates */
@@ -129,6 +131,8 @@ static int64_t nav_discretise(const NavJob *nv, const float *ranges, float cos_b
         m = m < 0 ? 0 : (m > nv->move_bins - 1 ? nv->move_bins - 1 : m);
         index += nv->range_states * (G ? G : 1) * (nv->n_dist_edges + 1) * m;
     }
+    if (nv->nearest_bins > 1) /* RangeDiscretizer.nearest_bin: 1 for a set flag */
+        index += nv->range_states * (G ? G : 1) * (nv->n_dist_edges + 1) * nv->move_bins * (nearest != 0);
     return index;
 }
 
@@ -144,7 +148,7 @@ static int64_t grid_observe(const NavJob *nv, int64_t b, int64_t move) {
         cos_b = cosf(bearing), sin_b = sinf(bearing);
         dist = sqrtf(dx * dx + dy * dy); /* exact: integer squares below 2^24 */
     }
-    return nav_discretise(nv, ranges, cos_b, sin_b, dist, move);
+    return nav_discretise(nv, ranges, cos_b, sin_b, dist, move, nv->nearest ? nv->nearest[b] : 0);
 }
 
 /* GridWorld.step for robot b without the observation (grid_observe) */
@@ -167,6 +171,11 @@ static void grid_move(const NavJob *nv, int64_t b, int64_t a, float *reward, uin
     if (nv->task == TASK_NAVIGATION) {
         int64_t dx = ex - nv->goal[2 * b], dy = ey - nv->goal[2 * b + 1];
         reached = !collided && (float)(dx * dx + dy * dy) <= (float)nv->goal_radius_sq; /* compared in float32 */
+        if (nv->best_d2) { /* GridWorld.step: nearer than every earlier cell of the episode */
+            int64_t d2 = dx * dx + dy * dy;
+            nv->nearest[b] = d2 < nv->best_d2[b];
+            if (d2 < nv->best_d2[b]) nv->best_d2[b] = d2;
+        }
         *reward = (float)(collided ? nv->collision_reward : (reached ? nv->goal_reward : nv->step_reward));
         if (nv->shaping != 0.0) { /* F = c (d - gamma_s d') in float32, as GridWorld.step */
             int64_t ox = x0 - nv->goal[2 * b], oy = y0 - nv->goal[2 * b + 1];
@@ -178,6 +187,13 @@ static void grid_move(const NavJob *nv, int64_t b, int64_t a, float *reward, uin
     }
     *term = collided || reached;
     *trunc = !*term && t >= nv->max_steps;
+}
+
+/* GridWorld.reset of the nearest flag: the start is the nearest cell so far */
+static inline void grid_reset_nearest(const NavJob *nv, int64_t b) {
+    if (!nv->best_d2) return;
+    int64_t dx = nv->xy[2 * b] - nv->goal[2 * b], dy = nv->xy[2 * b + 1] - nv->goal[2 * b + 1];
+    nv->best_d2[b] = dx * dx + dy * dy, nv->nearest[b] = 1;
 }
 
 /* GridWorld._sample_free with uniform u on map m: (x, y) */
@@ -205,6 +221,7 @@ static int64_t grid_reset(const NavJob *nv, int64_t b) {
     if (nv->task == TASK_WANDER) return grid_observe(nv, b, -1);
     if (nv->fixed_goal) {
         nv->goal[2 * b] = nv->fixed_goal[0], nv->goal[2 * b + 1] = nv->fixed_goal[1];
+        grid_reset_nearest(nv, b);
         return grid_observe(nv, b, -1);
     }
     for (int64_t c = 0; c < 16; c++) {
@@ -215,6 +232,7 @@ static int64_t grid_reset(const NavJob *nv, int64_t b) {
     }
     pick = pick < 0 ? far : pick;
     nv->goal[2 * b] = cx[pick], nv->goal[2 * b + 1] = cy[pick];
+    grid_reset_nearest(nv, b);
     return grid_observe(nv, b, -1);
 }
 
@@ -285,7 +303,7 @@ static int64_t corridor_observe(const NavJob *nv, int64_t b) {
     }
     float gx = nv->goal_xy[0] - odom[0], gy = nv->goal_xy[1] - odom[1];
     float bearing = atan2f(gy, gx) - odom[2];
-    return nav_discretise(nv, fused, cosf(bearing), sinf(bearing), sqrtf(gx * gx + gy * gy), -1);
+    return nav_discretise(nv, fused, cosf(bearing), sinf(bearing), sqrtf(gx * gx + gy * gy), -1, 0);
 }
 
 /* Corridor.step for robot b; returns the next state index */
