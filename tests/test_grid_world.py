@@ -472,3 +472,45 @@ def test_discretizer_move_bins_against_a_loop():
         RangeDiscretizer(move_column=3, num_moves=0)
     with pytest.raises(ValueError, match="move column 19"):
         d(torch.zeros(2, 19))
+
+
+def test_memory_followers_of_the_grid_example_against_a_loop():
+    """examples/grid_navigation.py's hand-written tables (slide keeper, bug follower) against a plain
+    per-state loop of their rules, on a random sample of the 36 864 states."""
+    import os
+    import sys
+
+    sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "examples"))
+    from grid_navigation import memory_followers
+
+    d = RangeDiscretizer(16, edges=(10.0,), bearing_sectors=8, move_column=19, nearest_column=20)
+    tables = memory_followers(d)
+    assert set(tables) == {"slide keeper", "bug follower"}
+    assert memory_followers(RangeDiscretizer(16, edges=(10.0,), bearing_sectors=8)) == {}  # no move: none
+
+    def first_free(free, base, offsets):
+        for o in offsets:
+            if free[(base + o) % 8]:
+                return (base + o) % 8
+        return base
+
+    states = torch.randint(0, d.num_states, (3000,), generator=torch.Generator().manual_seed(1))
+    bins, bearing = d.decode(states)
+    move, nearest = d.decode_move(states) - 1, d.decode_nearest(states)
+    for i, s in enumerate(states.tolist()):
+        free = [bool(bins[i, j] == 1) for j in range(8)]
+        b, m = int(bearing[i]), int(move[i])
+        offset = ((max(m, 0) - b + 4) % 8) - 4
+        if free[b]:
+            keep = b
+        elif m >= 0 and free[m] and abs(offset) <= 2:
+            keep = m
+        else:
+            keep = first_free(free, b, (-1, 1, -2, 2, -3, 3, 4))
+        assert int(tables["slide keeper"][0, s]) == keep, s
+        if nearest[i] == 1 or m < 0:
+            bug = keep
+        else:
+            t = -1 if offset > 0 else 1
+            bug = first_free(free, m, (0, t, 2 * t, 3 * t, -t, -2 * t, -3 * t, 4))
+        assert int(tables["bug follower"][0, s]) == bug, s
