@@ -26,7 +26,12 @@ them, progress towards the goal through the open field changes no state); their 
 suffix ``_distN`` (N bins). ``--shaping C`` adds potential-based shaping on the goal distance to
 the training reward (``GridParams.shaping``: ``+ C (d - d')``, the goal distance gained; suffix
 ``_shapeC``; ``--shaping-gamma`` sets ``gamma_s`` in ``C (d - gamma_s d')``); success,
-collision and the evaluations are as without it.
+collision and the evaluations are as without it. ``--last-move`` and ``--nearest`` add the previous
+move and the nearest flag (nearer the goal than ever before in the episode) to the observation and
+the state (``_move``, ``_nearest``); ``--blocked-edge E`` moves the blocked/free edge (``_blockedE``);
+``--eta-final E`` decays eta over the second half of the checkpoint parts (``_etatoE``); ``--maps``
+picks maps. With ``--last-move`` the reference part also drives hand-written tables that read the
+memory (:func:`memory_followers`).
 
 ``grid_navigation_<parts>.json`` goes to ``--out`` (default ``outputs/grid_navigation``), the
 pictures to ``--figures`` (default ``--out``); ``--figures docs/img`` regenerates the
