@@ -17,7 +17,7 @@ Tasks (``GridParams.task``):
     with ``b`` the goal bearing (robot frame = world axes, the robot has no heading), float32 [B, 19].
   * ``"wander"`` (obstacle avoidance, Fig. 6): +1 per step survived, -100 on collision, no goal.
     Observation: the 16 ranges, float32 ``[B, 16]``.
-With ``GridParams.last_move`` the observation gets one more, last column: the robot's previous
+With ``GridParams.last_move`` the observation gets one more column: the robot's previous
 move (0..7; -1 after a reset), what its own odometry tells it. It lets a memoryless table tell
 apart places that read alike but were entered from different sides (``RangeDiscretizer``'s
 ``move_column``; docs/results-navigation.md, "last move").
