@@ -393,6 +393,24 @@ def test_move_bins_need_the_move_column():
                   RangeDiscretizer(6, sectors=None, edges=(0.5, 1.5), sensor_angles=ANGLES, move_column=6))
 
 
+
+def test_nearest_bins_need_the_nearest_column():
+    disc = RangeDiscretizer(16, edges=(10.0,), bearing_sectors=8, nearest_column=19)
+    hp = hparams(2)
+    with pytest.raises(ValueError, match=r"GridParams\(nearest_flag=True\)"):
+        NavRunner(GridNavEnv(2, task="navigation", seed=0), make_qirl("judged-action"), hp, 5, disc)
+    wrong = RangeDiscretizer(16, edges=(10.0,), bearing_sectors=8, move_column=19, nearest_column=19)
+    with pytest.raises(ValueError, match="reads the nearest flag from column 19, the env writes it to column 20"):
+        NavRunner(GridNavEnv(2, task="navigation", last_move=True, nearest_flag=True, seed=0), make_qirl("judged-action"),
+                  hp, 5, wrong)
+    # the env tracks the flag when the discretiser does not read it: same states as the plain env's
+    plain = RangeDiscretizer(16, edges=(10.0,), bearing_sectors=8)
+    a = NavRunner(GridNavEnv(2, task="navigation", seed=0), make_qirl("judged-action"), hp, 5, plain)
+    b = NavRunner(GridNavEnv(2, task="navigation", nearest_flag=True, seed=0), make_qirl("judged-action"), hp, 5, plain)
+    for _ in range(20):
+        sa, sb = a.step(), b.step()
+        assert torch.equal(sa["state"], sb["state"]) and torch.equal(sa["reward"], sb["reward"])
+
 def test_step_size_schedule():
     """The examples' step-size schedule: eta for the first half of the parts, then geometric down to
     eta_final in the last part (a plain loop of the formula); constant without eta_final; errors."""
