@@ -130,7 +130,7 @@ def navigation_discretizer(args) -> RangeDiscretizer:
 def nav_params(args, **kwargs) -> GridParams:
     """The navigation task's parameters: ``--nav-limit``, ``--last-move``, ``--nearest``, and ``kwargs``."""
     return GridParams(task="navigation", max_steps=args.nav_limit, last_move=args.last_move,
-                      nearest_flag=getattr(args, "nearest", False), shaping=args.shaping,
+                      nearest_flag=args.nearest, shaping=args.shaping,
                       shaping_gamma=args.shaping_gamma, **kwargs)
 
 
@@ -548,11 +548,7 @@ def bearing_follower(disc: RangeDiscretizer, order=(0, -1, 1, -2, 2, -3, 3, 4)) 
     bins, bearing = disc.decode(torch.arange(disc.num_states))
     free = bins == disc.num_bins - 1  # [S, 8]
     bearing = bearing * 8 // disc.bearing_sectors  # the compass move of the bearing sector (8 moves)
-    action = bearing.clone()
-    for o in reversed(order):
-        k = (bearing + o) % 8
-        action = torch.where(free.gather(1, k[:, None]).squeeze(1), k, action)
-    return action[None]
+    return _free_first(free, bearing, order)[None]
 
 
 def _free_first(free: torch.Tensor, base: torch.Tensor, order) -> torch.Tensor:
