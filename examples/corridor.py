@@ -56,7 +56,7 @@ from qirl_envs.sensors import INFRARED, ULTRASONIC  # noqa: E402
 from qirl_torch import Hyperparameters, QLearning  # noqa: E402
 from qirl_torch.configs import config_hyperparameters, make_qirl  # noqa: E402
 from qirl_torch.evaluation import mean_ci, proportion_ci  # noqa: E402
-from qirl_torch.hyperparameters import step_size_schedule  # noqa: E402
+from qirl_torch.hyperparameters import scheduled_hyperparameters, step_size_schedule  # noqa: E402
 from qirl_torch.nav_runner import NavRunner  # noqa: E402
 
 METHODS = ("judged-action", "judged-boltzmann", "paper", "q-epsilon-greedy", "q-boltzmann")
@@ -259,8 +259,8 @@ def main(argv=None) -> list[str]:
                                lock_steps * args.checkpoints * R // 4 + R, disc, robots_per_learner=R)
             curve, train, prev_e, prev_s, eval_s = [], [], torch.zeros(L), torch.zeros(L), 0.0
             for c in range(args.checkpoints):
-                if args.eta_final is not None:  # a step-size schedule: the part up to checkpoint c runs at eta_c
-                    runner.set_hyperparameters(dataclasses.replace(hp, eta=torch.full_like(hp.eta, etas[c])))
+                # a step-size schedule (constant without --eta-final): the part up to checkpoint c runs at eta_c
+                runner.set_hyperparameters(scheduled_hyperparameters(hp, c, args.checkpoints, eta=args.eta_final))
                 res = runner.run(max_steps=lock_steps)
                 e, s = res.episodes_done.float(), res.success.float().sum(1)
                 train.append(((s - prev_s) / (e - prev_e).clamp_min(1)).tolist())

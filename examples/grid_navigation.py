@@ -46,7 +46,6 @@ explicit budget flags win over ``--quick``'s).
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import os
 import platform
@@ -65,7 +64,7 @@ from qirl_torch import Hyperparameters, QLearning, probabilities  # noqa: E402
 from qirl_torch.baselines import selection_probabilities  # noqa: E402
 from qirl_torch.configs import config_hyperparameters, make_qirl  # noqa: E402
 from qirl_torch.evaluation import mean_ci, proportion_ci  # noqa: E402
-from qirl_torch.hyperparameters import step_size_schedule  # noqa: E402
+from qirl_torch.hyperparameters import scheduled_hyperparameters  # noqa: E402
 from qirl_torch.nav_runner import NavRunner  # noqa: E402
 
 METHODS = ("judged-action", "judged-boltzmann", "paper", "q-epsilon-greedy", "q-boltzmann")
@@ -96,6 +95,12 @@ def hyperparameters(name: str, L: int, args) -> Hyperparameters:
                                                         temperature=args.tau, seed=list(range(L)))})
 
 
+def part_hyperparameters(hp0: Hyperparameters, part: int, parts: int, args) -> Hyperparameters:
+    """The learners' hyperparameters in part ``part`` of ``parts``: ``hp0`` with eta decaying to
+    ``--eta-final`` and epsilon to ``--epsilon-final`` in the second half (each constant without its flag)."""
+    return scheduled_hyperparameters(hp0, part, parts, eta=args.eta_final, epsilon=args.epsilon_final)
+
+
 def make_runner(name, map_name, task, L, steps, args, disc, pair=None, env_seed=0):
     """A NavRunner of ``L`` one-robot learners; ``pair`` = (start, goal) fixes every episode's cells
     (``GridParams.start``, ``.goal``). ``runner.core`` is the env's ``GridWorld`` (for rollouts)."""
@@ -104,19 +109,23 @@ def make_runner(name, map_name, task, L, steps, args, disc, pair=None, env_seed=
               else nav_params(args, start=start, goal=goal))
     env = GridNavEnv(L, map_name, params=params, seed=env_seed)
     episodes = steps // 2 + 100 if task == "wander" else steps // 4 + 100  # the record's room
-    return NavRunner(env, algorithm(name, disc.num_states), hyperparameters(name, L, args), episodes, disc)
+    # n-step returns need a Q table: the paper's rule (values only) runs one-step updates at any --n-step
+    n_step = 1 if name == "paper" or task == "wander" else args.n_step
+    return NavRunner(env, algorithm(name, disc.num_states), hyperparameters(name, L, args), episodes, disc, n_step=n_step)
 
 
 def state_tag(args) -> str:
     """Suffix of the navigation parts' file names: "" for 2048 states, "_distN" with N distance bins,
     "_blockedE" with a blocked edge E != 10 cells, "_bearN" with N != 8 bearing sectors, "_move" with the last move, "_nearest" with the nearest flag, "_es" with exploring starts, "_shapeC"
-    with shaping C, "_etatoE" with a step-size schedule."""
+    with shaping C, "_etatoE" with a step-size schedule, "_epstoE" with an epsilon schedule, "_nN" with N-step returns."""
     tag = (f"_dist{len(args.distance_edges) + 1}" if args.distance_edges else "") + (
         f"_blocked{args.blocked_edge:g}" if args.blocked_edge != 10 else "")
     return (tag + (f"_bear{args.bearings}" if args.bearings != 8 else "") + ("_move" if args.last_move else "") + ("_nearest" if args.nearest else "")
             + ("_es" if args.train_starts == "free" else "") + (f"_shape{args.shaping:g}" if args.shaping else "")
             + (f"g{args.shaping_gamma:g}" if args.shaping and args.shaping_gamma != 1 else "")
-            + (f"_etato{args.eta_final:g}" if args.eta_final is not None else ""))
+            + (f"_etato{args.eta_final:g}" if args.eta_final is not None else "")
+            + (f"_epsto{args.epsilon_final:g}" if args.epsilon_final is not None else "")
+            + (f"_n{args.n_step}" if args.n_step > 1 else ""))
 
 
 def navigation_discretizer(args) -> RangeDiscretizer:
@@ -358,12 +367,11 @@ def fig7(args, written) -> dict:
             # every evaluation below starts at the fixed start all the same
             runner = make_runner(name, map_name, "navigation", L, T, args, disc,
                                  pair=(start if args.train_starts == "fixed" else None, goal))
-            world = runner.core
+            world, hp0 = runner.core, runner.hp
             at_start = lambda n: torch.tensor([start], dtype=torch.int64).expand(n, 2)  # noqa: E731
             x, greedy_curve = [], []
-            for c, eta in enumerate(step_size_schedule(args.eta, args.eta_final, checks)):
-                if args.eta_final is not None:  # the part up to checkpoint c runs at eta_c
-                    runner.set_hyperparameters(dataclasses.replace(runner.hp, eta=torch.full_like(runner.hp.eta, eta)))
+            for c in range(checks):  # the part up to checkpoint c runs at its scheduled eta and epsilon
+                runner.set_hyperparameters(part_hyperparameters(hp0, c, checks, args))
                 runner.run(max_steps=T // checks)
                 g = greedy_rollout(world, runner.greedy_actions(), disc, torch.arange(L), torch.Generator().manual_seed(0),
                                    args.nav_limit, start=at_start(L))
@@ -499,10 +507,9 @@ def random_pairs(args, written) -> dict:
         for name in args.methods:
             t0 = time.perf_counter()
             runner = make_runner(name, map_name, "navigation", L, T, args, disc)
-            x, curve = [], []
-            for c, eta in enumerate(step_size_schedule(args.eta, args.eta_final, checks)):
-                if args.eta_final is not None:  # the part up to checkpoint c runs at eta_c
-                    runner.set_hyperparameters(dataclasses.replace(runner.hp, eta=torch.full_like(runner.hp.eta, eta)))
+            hp0, x, curve = runner.hp, [], []
+            for c in range(checks):  # the part up to checkpoint c runs at its scheduled eta and epsilon
+                runner.set_hyperparameters(part_hyperparameters(hp0, c, checks, args))
                 runner.run(max_steps=T // checks)
                 learner = torch.arange(L).repeat_interleave(P)
                 g = greedy_rollout(world, runner.greedy_actions(), disc, learner, torch.Generator().manual_seed(0),
@@ -661,6 +668,12 @@ def main(argv=None) -> list[str]:
                              "geometric down to this in the last part (NavRunner.set_hyperparameters; suffix _etatoE; "
                              "default: constant --eta)")
     parser.add_argument("--epsilon", type=float, default=0.1, help="epsilon (epsilon-greedy; judged-action's floor)")
+    parser.add_argument("--epsilon-final", type=float, default=None,
+                        help="fig7/random: epsilon decays as the step size (--eta-final) to this in the last part "
+                             "(suffix _epstoE; default: constant --epsilon)")
+    parser.add_argument("--n-step", type=int, default=1,
+                        help="fig7/random: update with n-step returns (NavRunner n_step; qirl_torch.n_step) for the "
+                             "methods with a Q table; the paper's rule stays one-step (suffix _nN; default 1)")
     parser.add_argument("--tau", type=float, default=1.0, help="Boltzmann temperature")
     parser.add_argument("--wander-steps", type=float, default=None, help="frames per learner, Fig. 6 (default 1e6; quick 1e5)")
     parser.add_argument("--nav-steps", type=float, default=None, help="frames per learner, Fig. 7 (default 2e6; quick 1e5)")

@@ -32,6 +32,7 @@ control on Q) as the paper's "TD algorithm" baseline there.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import torch
@@ -40,6 +41,7 @@ from . import rng
 from .checkpoint_io import (CheckpointError, algorithm_fingerprint, read_checkpoint, require, require_same_algorithm,
                             require_same_hparams, tensor_copies, write_checkpoint)
 from .hyperparameters import Hyperparameters
+from .n_step import check_n_step, empty_pending, n_step_updates
 from .validation import MAX_COUNT, check_learner_state, check_tables, specs
 
 CHECKPOINT_VERSION = 1
@@ -85,11 +87,15 @@ class EnvRunner:
         success: callable ``(next_td, reward [B], terminated [B]) -> bool [B]``; default
             :func:`reward_is_positive`.
         value_dtype: dtype of V (and Q) tables.
+        n_step: n >= 1: update each transition with its n-step return (:mod:`qirl_torch.n_step`);
+            n > 1 needs a learner with a Q table (``QLearning``, ``JudgedQiRL``). The pending
+            transitions are not checkpointed: :meth:`load_state_dict` restarts the episodes.
     """
 
     def __init__(self, env, algorithm, hparams: Hyperparameters, num_episodes: int, discretizer=None,
                  num_states: int | None = None, action_mask: torch.Tensor | None = None, state_key="state",
-                 observation_key="observation", success=reward_is_positive, value_dtype: torch.dtype = torch.float32):
+                 observation_key="observation", success=reward_is_positive, value_dtype: torch.dtype = torch.float32,
+                 n_step: int = 1):
         if not isinstance(hparams, Hyperparameters):
             raise TypeError(f"hparams must be Hyperparameters, got {type(hparams).__name__}")
         if isinstance(num_episodes, bool) or not isinstance(num_episodes, int) or num_episodes < 1:
@@ -144,6 +150,10 @@ class EnvRunner:
         }
         self._table_specs, self._state_specs = specs(self.tables), specs(self.state)
         self._td = None
+        self.n_step = check_n_step(n_step)
+        if n_step > 1 and "q" not in self.tables:
+            raise ValueError(f"n_step > 1 needs a learner with a Q table (QLearning, JudgedQiRL), got {algorithm!r}")
+        self.pending = empty_pending(B, n_step, device)
 
     # ------------------------------------------------------------------ pieces
     def observe_state(self, td) -> torch.Tensor:
@@ -177,7 +187,8 @@ class EnvRunner:
     def step(self) -> dict:
         """One env step of every robot and one update of every active learner; returns the
         algorithm's update info plus ``action``, ``reward``, ``terminated``, ``truncated``,
-        ``active`` (``[B]`` each)."""
+        ``active`` (``[B]`` each). With ``n_step`` > 1 the step makes 0 to n updates per learner, and
+        the info holds ``updates`` (how many, int64 ``[B]``) instead of the algorithm's."""
         if self._td is None:
             self._td = self.env.reset()
         st, hp, B = self.state, self.hp, self.batch_size
@@ -192,7 +203,15 @@ class EnvRunner:
         terminated = self._flag(nxt, "terminated")
         truncated = self._flag(nxt, "truncated") & ~terminated
         next_obs = self.observe_state(nxt)
-        info = self.algorithm.update(self.tables, hp, obs, action, reward, next_obs, terminated, active)
+        if self.n_step == 1:
+            info = self.algorithm.update(self.tables, hp, obs, action, reward, next_obs, terminated, active)
+        else:  # the n-step updates due, oldest first, each with its return and discount as (reward, gamma)
+            updates = n_step_updates(self.pending, obs, action, reward, terminated, truncated, active, hp.gamma)
+            for u in updates:
+                self.algorithm.update(self.tables, dataclasses.replace(hp, gamma=u["discount"]), u["state"],
+                                      u["action"], u["reward"], next_obs, terminated, u["active"])
+            info = {"updates": sum((u["active"].to(torch.int64) for u in updates), torch.zeros(B, dtype=torch.int64,
+                                                                                                 device=self.device))}
 
         st["episode_steps"] += active.to(torch.int64)
         st["episode_return"] += torch.where(active, reward, 0.0)
@@ -269,6 +288,7 @@ class EnvRunner:
                 target[key].copy_(value)
         self.state["episode_steps"].zero_()
         self.state["episode_return"].zero_()
+        self.pending = empty_pending(self.batch_size, self.n_step, self.device)
         self._td = None
 
     def save_checkpoint(self, path: str) -> None:

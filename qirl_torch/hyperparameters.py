@@ -6,6 +6,7 @@ A learning-rate sweep, a start-state study or many seeds is then one batched run
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 from dataclasses import dataclass, fields
@@ -139,6 +140,13 @@ class Hyperparameters:
         return {f.name: getattr(self, f.name) for f in fields(self)}
 
 
+def _schedule_fraction(part: int, parts: int) -> float:
+    """How far part ``part`` of ``parts`` is along the decay: 0 in the first ``parts // 2`` parts,
+    then ``(part - h + 1) / (parts - h)`` (h = parts // 2), so 1 in the last part."""
+    h = parts // 2
+    return 0.0 if part < h else (part - h + 1) / (parts - h)
+
+
 def step_size_schedule(eta: float, eta_final: float | None, parts: int) -> list[float]:
     """A step-size schedule over ``parts`` equal parts of a run, for ``NavRunner.set_hyperparameters``
     between parts: ``eta`` in the first ``parts // 2`` parts, then geometric down to ``eta_final``
@@ -151,5 +159,33 @@ def step_size_schedule(eta: float, eta_final: float | None, parts: int) -> list[
             raise ValueError(f"{name} must be in (0, 1], got {v!r}")
     if eta_final is None:
         return [float(eta)] * parts
-    h = parts // 2
-    return [float(eta) if c < h else float(eta * (eta_final / eta) ** ((c - h + 1) / (parts - h))) for c in range(parts)]
+    return [float(eta * (eta_final / eta) ** _schedule_fraction(c, parts)) for c in range(parts)]
+
+
+SCHEDULABLE = ("eta", "epsilon", "temperature")
+
+
+def scheduled_hyperparameters(hp: Hyperparameters, part: int, parts: int, **finals: float | None) -> Hyperparameters:
+    """``hp`` with the fields named in ``finals`` (``eta``, ``epsilon``, ``temperature``) set for part
+    ``part`` of ``parts``: each learner's own value in the first ``parts // 2`` parts, then geometric
+    down to the final value in the last part, as :func:`step_size_schedule` (per learner:
+    ``x_c = x_0 (x_final / x_0)^f_c``). A final of None keeps that field constant. Both ends must be
+    > 0 (a geometric schedule never reaches 0); the result is checked as any Hyperparameters.
+    Use it between parts of a run: ``runner.set_hyperparameters(scheduled_hyperparameters(hp0, c, parts, eta=0.01))``."""
+    if not isinstance(hp, Hyperparameters):
+        raise TypeError(f"hp must be Hyperparameters, got {type(hp).__name__}")
+    if not isinstance(parts, int) or parts < 1 or not isinstance(part, int) or not 0 <= part < parts:
+        raise ValueError(f"part must be an int in [0, parts) and parts an int >= 1, got part={part!r}, parts={parts!r}")
+    f, changes = _schedule_fraction(part, parts), {}
+    for name, final in finals.items():
+        if name not in SCHEDULABLE:
+            raise ValueError(f"cannot schedule {name!r}; schedulable: {SCHEDULABLE}")
+        if final is None:
+            continue
+        start = getattr(hp, name)
+        if isinstance(final, bool) or not isinstance(final, (int, float)) or not math.isfinite(final) or final <= 0:
+            raise ValueError(f"the final {name} must be a finite number > 0, got {final!r}")
+        if not bool((start > 0).all()):
+            raise ValueError(f"a geometric {name} schedule needs every learner's {name} > 0, got {start.tolist()}")
+        changes[name] = start * (final / start) ** f
+    return dataclasses.replace(hp, **changes) if changes else hp

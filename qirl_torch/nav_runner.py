@@ -52,6 +52,7 @@ from .checkpoint_io import (CheckpointError, algorithm_fingerprint, read_checkpo
 from .env_runner import RunnerResult
 from .hyperparameters import Hyperparameters
 from .judged import JudgedQiRL
+from .n_step import check_n_step, empty_pending
 from .validation import _check_finite, _check_interval, _check_layout, check_count, check_finite_result, check_tables, specs
 
 #: version of :meth:`NavRunner.state_dict`'s layout
@@ -93,6 +94,10 @@ class NavRunner:
             env's range columns; with ``bearing_sectors`` > 0, the goal bearing columns).
         robots_per_learner: R >= 1, dividing B.
         action_mask: bool ``[S, A]``; default every action everywhere.
+        n_step: n >= 1: each transition is updated with its n-step return (:mod:`qirl_torch.n_step`,
+            per robot); n > 1 needs a learner with a Q table (``QLearning``, ``JudgedQiRL``). The
+            pending transitions are in ``state`` (``pending_state``, ``pending_action`` ``[B, n]``,
+            ``pending_reward``, ``pending_count`` ``[B]``) and in checkpoints.
 
     Attributes: ``tables`` (the algorithm's, ``[L, S, A]`` / ``[L, S]``, written in place by the
     kernel), ``state`` (per robot ``[B]``: ``state``, ``next_state``, ``action``, ``reward``,
@@ -102,12 +107,14 @@ class NavRunner:
     """
 
     def __init__(self, env, algorithm, hparams: Hyperparameters, num_episodes: int,
-                 discretizer: RangeDiscretizer, robots_per_learner: int = 1, action_mask: torch.Tensor | None = None):
+                 discretizer: RangeDiscretizer, robots_per_learner: int = 1, action_mask: torch.Tensor | None = None,
+                 n_step: int = 1):
         core = _core_of(env)
         if not isinstance(hparams, Hyperparameters):
             raise TypeError(f"hparams must be Hyperparameters, got {type(hparams).__name__}")
         check_count(num_episodes, "num_episodes")
         check_count(robots_per_learner, "robots_per_learner")
+        self.n_step = check_n_step(n_step)
         if core.device.type != "cpu":
             raise ValueError(f"NavRunner runs on the CPU (a C kernel); the env is on {core.device}: use EnvRunner there")
         if len(env.batch_size) != 1:
@@ -159,6 +166,10 @@ class NavRunner:
             "episode": z(L), "finished": z(L, dtype=u8), "steps": z(L, E), "returns": z(L, E, dtype=f32),
             "success": z(L, E, dtype=u8), "rec_terminated": z(L, E, dtype=u8), "status": z(L), "status_value": z(L),
         }
+        if n_step > 1:
+            if "q" not in self.tables:
+                raise ValueError(f"n_step > 1 needs a learner with a Q table (QLearning, JudgedQiRL), got {algorithm!r}")
+            self.state.update({f"pending_{k}": v for k, v in empty_pending(B, n_step).items()})
         self.counter = 0
         self._started = False
         self._failed = None
@@ -282,7 +293,10 @@ class NavRunner:
                        truncated=st["truncated"], episode_steps=st["episode_steps"], episode_return=st["episode_return"],
                        episode=st["episode"], finished=st["finished"], rec_steps=st["steps"], rec_returns=st["returns"],
                        rec_success=st["success"], rec_terminated=st["rec_terminated"], status=st["status"],
-                       status_value=st["status_value"])
+                       status_value=st["status_value"], pending_state=st.get("pending_state"),
+                       pending_action=st.get("pending_action"), pending_reward=st.get("pending_reward"),
+                       pending_count=st.get("pending_count"))
+        scalars.update(n_step=self.n_step)
         # the kernel's own copies (set_hyperparameters writes into them; a caller's tensors stay theirs)
         self._hp_job = {name: c(getattr(hp, name), f64).clone() for name in _HP_JOB_FIELDS}
         job_tensors = dict(self._hp_job)
@@ -460,11 +474,12 @@ class NavRunner:
                 f"{None if d.distance_edges is None else d.distance_edges.tolist()} distance_column={d.distance_column} "
                 f"move_column={d.move_column} num_moves={d.num_moves}"
                 + ("" if d.nearest_column is None else f" nearest_column={d.nearest_column}"))
+        extra = {} if self.n_step == 1 else {"n_step": self.n_step}  # one-step checkpoints as before
         return {"algorithm": algorithm_fingerprint(self.algorithm), "env": type(self.core).__name__,
                 "params": repr(self.core.params),
                 "world": self._world_digest,
                 "discretizer": disc, "batch_size": self.batch_size, "robots_per_learner": self.robots_per_learner,
-                "num_states": self.num_states, "num_actions": self.num_actions, "num_episodes": self.num_episodes}
+                "num_states": self.num_states, "num_actions": self.num_actions, "num_episodes": self.num_episodes, **extra}
 
     def state_dict(self) -> dict:
         """Everything an exact resume needs: tables, the robots' and learners' state and records
@@ -495,6 +510,8 @@ class NavRunner:
         for key, value in mine.items():
             if setup.get(key) != value:
                 raise CheckpointError(f"checkpoint setup {key!r} is {setup.get(key)!r}, this runner's is {value!r}")
+        for key in setup.keys() - mine.keys():  # e.g. n_step, which a one-step runner's setup does not name
+            raise CheckpointError(f"checkpoint setup {key!r} is {setup[key]!r}, this runner has none")
         require_same_hparams(sd, self.hp, what, "runner")
         counter = require(sd, "counter", int, what)
         if not 0 <= counter < 2**32:
@@ -527,6 +544,10 @@ class NavRunner:
             _check_interval(st[key], f"{where}[{key!r}]", 0, 1)
         for key in ("reward", "episode_return", "returns"):
             _check_finite(st[key], f"{where}[{key!r}]")
+        if self.n_step > 1:  # what the kernel indexes with: the pending transitions' states, actions, counts
+            for key, hi in (("pending_state", S - 1), ("pending_action", A - 1), ("pending_count", self.n_step - 1)):
+                _check_interval(st[key], f"{where}[{key!r}]", 0, hi)
+            _check_finite(st["pending_reward"], f"{where}['pending_reward']")
         _check_interval(st["status"], f"{where}['status'] (a runner that stopped on an error)", 0, 0)
         wrong = (st["finished"] == 1) != (st["episode"] >= E)
         if bool(wrong.any()):

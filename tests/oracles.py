@@ -7,6 +7,7 @@
   counter-based streams as the batched learner, so the two must agree step for step. Termination
   is read per outcome (``terminated[s][a][k]``: the MDP's ``terminated`` in the transition form,
   ``terminal[s'_k]`` in the state form).
+* :func:`pending_updates_loop`: the n-step updates of one robot (qirl_torch.n_step) on a Python list.
 """
 
 from __future__ import annotations
@@ -144,6 +145,34 @@ def loop_learner(mdp, algorithm: str, hp: dict, num_episodes: int, max_episode_s
         successes.append(success)
     out = (steps, returns, np.stack(amps), np.array(V), np.array(Q))
     return out + (successes,) if with_success else out
+
+
+def pending_updates_loop(pending: list, state: int, action: int, reward: float, terminated: bool, truncated: bool,
+                         gamma: float, n: int) -> list[tuple]:
+    """One robot's step of n-step returns on a plain list ``pending`` of ``(state, action, reward)``
+    (oldest first; changed in place): the transition joins it; when it holds n, its oldest is
+    updated (return over the n rewards, discount gamma^n) and leaves; when the episode ends, every
+    entry k is, with the rewards to the end (discount gamma^(m - k)), and the list empties. Returns
+    ``[(state, action, return as float32, discount)]`` in update order. Returns by Horner's rule
+    from the newest reward, discounts by repeated products, in Python floats (float64)."""
+    pending.append((state, action, float(np.float32(reward))))
+    ended, m = terminated or truncated, len(pending)
+    if m < n and not ended:
+        return []
+    out = []
+    for k in range(m if ended else 1):
+        ret = pending[m - 1][2]
+        for i in range(m - 2, k - 1, -1):
+            ret = pending[i][2] + gamma * ret
+        discount = 1.0
+        for _ in range(m - k):
+            discount *= gamma
+        out.append((pending[k][0], pending[k][1], float(np.float32(ret)), discount))
+    if ended:
+        pending.clear()
+    else:
+        pending.pop(0)
+    return out
 
 
 def paper_schedule(r, v_next, g, k) -> int:

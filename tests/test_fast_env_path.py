@@ -4,13 +4,14 @@ rounding) on the grid world (wander, navigation) and the corridor, and, for R ro
 plain loop over robots with the readable algorithm and the torch env core. No timing here
 (benchmarks/env_learning.py)."""
 
+import dataclasses
 import math
 
 import pytest
 import torch
 
 from qirl_envs import CorridorEnv, GridNavEnv, RangeDiscretizer
-from oracles import assert_tables_close
+from oracles import assert_tables_close, pending_updates_loop
 from qirl_torch import rng
 from qirl_torch.baselines import QLearning, TDControl
 from qirl_torch.configs import make_qirl
@@ -81,12 +82,24 @@ def hparams(n):
 @pytest.mark.parametrize("env_name,alg", [(e, a) for a in ALGORITHMS for e in ENVS]
                          + [(e, "judged-boltzmann") for e in ENVS_DISTANCE])
 def test_matches_env_runner_step_by_step(env_name, alg):
+    compare_step_by_step(env_name, alg, 1)
+
+
+# n-step returns (qirl_torch.n_step): n = 40 exceeds the 30- and 60-step time limits (every update at an episode's end)
+@pytest.mark.parametrize("env_name,alg,n", [("navigation", "q", 4), ("navigation-nearest", "judged-action", 5),
+                                            ("corridor", "judged-boltzmann", 3), ("navigation-shaping", "judged-action", 40),
+                                            ("wander", "q", 40)])
+def test_n_step_matches_env_runner_step_by_step(env_name, alg, n):
+    compare_step_by_step(env_name, alg, n)
+
+
+def compare_step_by_step(env_name, alg, n_step):
     make_env, disc = {**ENVS, **ENVS_DISTANCE}[env_name]
     B, T, E = 6, 150, 40
     env_a, env_b = make_env(B, 3), make_env(B, 3)
     A = env_a.core.num_actions
-    oracle = EnvRunner(env_a, algorithm(alg, disc.num_states, A), hparams(B), E, discretizer=disc)
-    fast = NavRunner(env_b, algorithm(alg, disc.num_states, A), hparams(B), E, disc)
+    oracle = EnvRunner(env_a, algorithm(alg, disc.num_states, A), hparams(B), E, discretizer=disc, n_step=n_step)
+    fast = NavRunner(env_b, algorithm(alg, disc.num_states, A), hparams(B), E, disc, n_step=n_step)
     seen, rewards_seen = [], []
     for t in range(T):
         a, b = oracle.step(), fast.step()
@@ -124,6 +137,11 @@ def test_matches_env_runner_step_by_step(env_name, alg):
         assert torch.equal(getattr(ra, key), getattr(rb, key)), key
     assert ra.total_steps == rb.total_steps == T
     assert_tables_close(rb.tables, ra.tables, atol=1e-5, prob_atol=1e-4)
+    if n_step > 1:  # the robots' pending transitions, as the oracle's
+        for key in ("state", "action", "count"):
+            assert torch.equal(fast.state[f"pending_{key}"], oracle.pending[key]), key
+        torch.testing.assert_close(fast.state["pending_reward"], oracle.pending["reward"],
+                                   rtol=0, atol=1e-4 if env_name in SHAPED else 0)
 
 
 def test_set_hyperparameters_matches_env_runner():
@@ -182,11 +200,12 @@ def test_run_finishes_like_env_runner():
 
 
 # ------------------------------------------------------------------ many robots per table
-def loop_oracle(env, alg, hp, E, disc, R, T):
+def loop_oracle(env, alg, hp, E, disc, R, T, n_step=1):
     """R robots per learner by a plain loop: the torch env core for the dynamics (drawing from the
     env's generator as the TorchRL env does), the readable algorithm on one-learner views of the
     tables; all robots act on the table as it is at the start of the step, then robot 0, 1, ...
-    update it in order. Returns (records per learner as lists of (steps, return, success,
+    update it in order (with ``n_step`` > 1, each robot's due n-step updates in order, from a plain
+    list per robot: oracles.pending_updates_loop). Returns (records per learner as lists of (steps, return, success,
     terminated), tables)."""
     core, g = env.core, env.generator
     B = env.batch_size[0]
@@ -204,6 +223,7 @@ def loop_oracle(env, alg, hp, E, disc, R, T):
     records = [[] for _ in range(L)]
     ep_steps, ep_return = [0] * B, [0.0] * B
     finished = [False] * L
+    pending = [[] for _ in range(B)]
     for t in range(T):
         view = lambda l: {k: v[l:l + 1] for k, v in tables.items()}  # noqa: E731
         action = torch.zeros(B, dtype=torch.int64)
@@ -222,8 +242,14 @@ def loop_oracle(env, alg, hp, E, disc, R, T):
                 b = l * R + r
                 if not active:
                     continue
-                alg.update(view(l), hp.select([l]), s[b:b + 1], action[b:b + 1], reward[b:b + 1], nxt[b:b + 1],
-                           term[b:b + 1], None)
+                if n_step == 1:
+                    alg.update(view(l), hp.select([l]), s[b:b + 1], action[b:b + 1], reward[b:b + 1], nxt[b:b + 1],
+                               term[b:b + 1], None)
+                for sk, ak, ret, discount in [] if n_step == 1 else pending_updates_loop(
+                        pending[b], int(s[b]), int(action[b]), float(reward[b]), bool(term[b]), bool(trunc[b]),
+                        float(hp.gamma[l]), n_step):
+                    alg.update(view(l), dataclasses.replace(hp.select([l]), gamma=torch.tensor([discount], dtype=torch.float64)),
+                               torch.tensor([sk]), torch.tensor([ak]), torch.tensor([ret]), nxt[b:b + 1], term[b:b + 1], None)
                 ep_steps[b] += 1
                 ep_return[b] = float(torch.tensor(ep_return[b], dtype=torch.float32) + reward[b])
                 if bool(term[b] | trunc[b]):
@@ -244,9 +270,9 @@ def loop_oracle(env, alg, hp, E, disc, R, T):
     return [[x for x in rec if x is not None] for rec in records], tables
 
 
-@pytest.mark.parametrize("env_name,alg", [("wander", "matched+shrink"), ("navigation", "judged-action"),
-                                          ("corridor", "q")])
-def test_robots_per_learner_match_a_loop(env_name, alg):
+@pytest.mark.parametrize("env_name,alg,n", [("wander", "matched+shrink", 1), ("navigation", "judged-action", 1),
+                                            ("corridor", "q", 1), ("navigation", "judged-action", 6), ("corridor", "q", 3)])
+def test_robots_per_learner_match_a_loop(env_name, alg, n):
     make_env, disc = ENVS[env_name]
     # T = 40: whole runs of two implementations agree only while no sample lands between their
     # roundings (probabilities agree to ~5e-7 here); on an AMD EPYC the wander run met such a
@@ -254,9 +280,10 @@ def test_robots_per_learner_match_a_loop(env_name, alg):
     # test_matches_env_runner_step_by_step.
     B, R, T, E = 8, 4, 40, 12
     A = make_env(1, 0).core.num_actions
-    fast = NavRunner(make_env(B, 11), algorithm(alg, disc.num_states, A), hparams(B // R), E, disc, robots_per_learner=R)
+    fast = NavRunner(make_env(B, 11), algorithm(alg, disc.num_states, A), hparams(B // R), E, disc, robots_per_learner=R,
+                     n_step=n)
     res = fast.run(max_steps=T)
-    records, tables = loop_oracle(make_env(B, 11), algorithm(alg, disc.num_states, A), hparams(B // R), E, disc, R, T)
+    records, tables = loop_oracle(make_env(B, 11), algorithm(alg, disc.num_states, A), hparams(B // R), E, disc, R, T, n)
     assert any(len(rec) >= 4 for rec in records)
     for l, rec in enumerate(records):
         n = len(rec)
@@ -425,3 +452,37 @@ def test_step_size_schedule():
                        ((0.1, 2.0, 4), "eta_final")):
         with pytest.raises(ValueError, match=match):
             step_size_schedule(*bad)
+
+
+def test_scheduled_hyperparameters():
+    """Per-learner schedules of eta, epsilon and temperature between parts of a run: each learner's
+    own value, then geometric to the final value (a plain loop of the formula, learner by learner);
+    fields without a final untouched; errors name the bad value."""
+    from qirl_torch.hyperparameters import scheduled_hyperparameters, step_size_schedule
+
+    hp = Hyperparameters.create(3, eta=[0.1, 0.2, 0.05], epsilon=[0.1, 0.3, 0.2], temperature=[1.0, 2.0, 0.5])
+    parts = 6
+    for c in range(parts):
+        got = scheduled_hyperparameters(hp, c, parts, eta=0.01, epsilon=0.02, temperature=None)
+        for b in range(3):
+            eta_b = step_size_schedule(float(hp.eta[b]), 0.01, parts)[c]
+            eps_b = step_size_schedule(float(hp.epsilon[b]), 0.02, parts)[c]
+            assert float(got.eta[b]) == pytest.approx(eta_b, rel=1e-12)
+            assert float(got.epsilon[b]) == pytest.approx(eps_b, rel=1e-12)
+        assert torch.equal(got.temperature, hp.temperature) and torch.equal(got.gamma, hp.gamma)
+        assert torch.equal(got.seed, hp.seed)
+    first = scheduled_hyperparameters(hp, 0, parts, eta=0.01)
+    assert torch.equal(first.eta, hp.eta)  # the first half runs at the learners' own values, exactly
+    assert scheduled_hyperparameters(hp, 5, parts) is hp  # nothing scheduled
+    last = scheduled_hyperparameters(hp, parts - 1, parts, temperature=0.1)
+    assert torch.allclose(last.temperature, torch.full((3,), 0.1, dtype=last.temperature.dtype))
+    for kwargs, match in ((dict(eta=0.0), "final eta"), (dict(epsilon=float("nan")), "final epsilon"),
+                          (dict(gamma=0.5), "cannot schedule 'gamma'"), (dict(epsilon=2.0), "epsilon")):
+        with pytest.raises(ValueError, match=match):
+            scheduled_hyperparameters(hp, parts - 1, parts, **kwargs)
+    for part, n in ((6, 6), (-1, 6), (0, 0)):
+        with pytest.raises(ValueError, match="part must be"):
+            scheduled_hyperparameters(hp, part, n, eta=0.01)
+    zero = Hyperparameters.create(2, epsilon=[0.0, 0.1])
+    with pytest.raises(ValueError, match=r"every learner's epsilon > 0, got \[0.0, 0.1\]"):
+        scheduled_hyperparameters(zero, 5, 6, epsilon=0.01)

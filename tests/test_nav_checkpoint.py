@@ -33,14 +33,14 @@ SETUPS = {  # name -> (env factory, discretiser, robots per learner)
 }
 
 
-def make(name, alg="judged-boltzmann", B=4):
+def make(name, alg="judged-boltzmann", B=4, n_step=1):
     make_env, disc, R = SETUPS[name]
     L = B // R
     hp = Hyperparameters.create(L, eta=0.2, gamma=0.99, epsilon=0.2, seed=[3 * i + 2 for i in range(L)])
     env = make_env(B)
     algorithm = QLearning(torch.ones(disc.num_states, env.core.num_actions, dtype=torch.bool)) if alg == "q" \
         else make_qirl(alg)
-    return NavRunner(env, algorithm, hp, 30, disc, robots_per_learner=R)
+    return NavRunner(env, algorithm, hp, 30, disc, robots_per_learner=R, n_step=n_step)
 
 
 def assert_same_runner(a, b):
@@ -51,15 +51,19 @@ def assert_same_runner(a, b):
     assert torch.equal(a.env.generator.get_state(), b.env.generator.get_state())
 
 
-@pytest.mark.parametrize("name,alg", [("grid", "judged-boltzmann"), ("grid-robots", "q"), ("corridor", "judged-action"),
-                                      ("grid-nearest", "judged-action")])
-def test_resume_goes_on_exactly(tmp_path, name, alg):
+@pytest.mark.parametrize("name,alg,n", [("grid", "judged-boltzmann", 1), ("grid-robots", "q", 1),
+                                        ("corridor", "judged-action", 1), ("grid-nearest", "judged-action", 1),
+                                        ("grid", "judged-action", 8), ("corridor", "q", 5)])
+def test_resume_goes_on_exactly(tmp_path, name, alg, n):
+    """n > 1: the pending n-step transitions are saved and restored with the rest."""
     path = os.path.join(tmp_path, "nav.pt")
-    whole = make(name, alg)
+    whole = make(name, alg, n_step=n)
     whole.run(max_steps=120)
-    first = make(name, alg)
+    first = make(name, alg, n_step=n)
     first.run(max_steps=50, checkpoint_path=path, checkpoint_every=20)
-    resumed = make(name, alg)
+    if n > 1:  # transitions were pending at the checkpoint
+        assert int(first.state["pending_count"].sum()) > 0
+    resumed = make(name, alg, n_step=n)
     resumed.load_checkpoint(path)  # the fresh runner's env has its own generator: set from the file
     assert_same_runner(first, resumed)
     resumed.run(max_steps=70)
@@ -158,3 +162,41 @@ def test_bad_nearest_state_is_refused(key, value, match):
     with pytest.raises(ValueError, match=match):
         target.load_state_dict(corrupted(src.state_dict(), "env_state", key, 0, value))
     assert all(torch.equal(target.env_state[k], t) for k, t in before.items())
+
+
+@pytest.mark.parametrize("key,index,value,match", [
+    ("pending_state", 3, 6144, r"\['pending_state'\] must lie in \[0, 6143\], got 6144"),
+    ("pending_action", 0, -1, r"\['pending_action'\] must lie in \[0, 7\], got -1"),
+    ("pending_count", 1, 4, r"\['pending_count'\] must lie in \[0, 3\], got 4"),
+    ("pending_reward", 2, float("nan"), r"\['pending_reward'\] contains a non-finite value nan"),
+])
+def test_bad_pending_transitions_are_refused(key, index, value, match):
+    src = make("grid", n_step=4)
+    src.run(max_steps=25)
+    target = make("grid", n_step=4)
+    target.run(max_steps=5)
+    before = {k: t.clone() for k, t in target.state.items()}
+    with pytest.raises(ValueError, match=match):
+        target.load_state_dict(corrupted(src.state_dict(), "state", key, index, value))
+    assert all(torch.equal(target.state[k], t) for k, t in before.items())
+
+
+def test_n_step_setups_are_not_mixed():
+    one, four = make("grid", n_step=1).state_dict(), make("grid", n_step=4).state_dict()
+    with pytest.raises(CheckpointError, match="setup 'n_step' is None, this runner's is 4"):
+        make("grid", n_step=4).load_state_dict(one)
+    with pytest.raises(CheckpointError, match="setup 'n_step' is 4, this runner has none"):
+        make("grid", n_step=1).load_state_dict(four)
+    with pytest.raises(CheckpointError, match="setup 'n_step' is 4, this runner's is 2"):
+        make("grid", n_step=2).load_state_dict(four)
+
+
+def test_kernel_refuses_bad_pending_transitions():
+    """What the kernel would index with, corrupted between steps (past the Python checks): refused
+    with the value; the process lives on."""
+    for key, value, shown in (("pending_state", 10**6, 10**6), ("pending_count", 9, 9), ("pending_action", 8, 8)):
+        r = make("grid", alg="q", n_step=4)
+        r.run(max_steps=3)  # three transitions pending per robot, none updated yet
+        r.state[key][0] = value  # robot 0's (every pending entry of it, or its count)
+        with pytest.raises(ValueError, match=rf"ERR_PENDING: value {shown}"):
+            r.run(max_steps=1)

@@ -94,7 +94,8 @@ typedef struct {
     X(9, ERR_NO_OUTCOME, "no outcome of the (state, action) has a positive probability (probs)")             \
     X(10, ERR_NEXT_STATE, "a next_state entry is outside [0, S)")                                            \
     X(11, ERR_ZERO_ROW, "an amplitude row has zero or non-finite norm")                                      \
-    X(12, ERR_ITERATIONS, "iterations is negative")
+    X(12, ERR_ITERATIONS, "iterations is negative")                                                       \
+    X(13, ERR_PENDING, "a pending n-step transition (its count, state or action) is out of range")
 #define ERROR_ENUM(code, name, text) name = code,
 enum { NATIVE_OK = 0, NATIVE_ERRORS(ERROR_ENUM) };
 
@@ -474,13 +475,14 @@ static inline int64_t learner_act(const Job *j, int64_t bi, int64_t kb, const fl
 }
 
 /* learner_update: the update of learner bi's tables from (s, action, reward, next, terminated), power[]
-   the row's |alpha|^2 before it; *delta the TD step. 0, or ERR_ZERO_ROW with *bad = s and the tables
-   as they were. */
+   the row's |alpha|^2 before it, with discount gamma on the successor's value (the learner's gamma; an
+   n-step update passes its return as reward and gamma^n, nav_kernel.c); *delta the TD step. 0, or
+   ERR_ZERO_ROW with *bad = s and the tables as they were. */
 static inline int64_t learner_update(const Job *j, int64_t bi, float *row, const float *power, float *V, float *Q,
                                      int64_t s, int64_t action, float reward, int64_t next, uint8_t terminated,
-                                     float *delta, int64_t *bad) {
+                                     float gamma, float *delta, int64_t *bad) {
     const int64_t A = j->A;
-    const float eta = (float)j->eta[bi], gamma = (float)j->gamma[bi];
+    const float eta = (float)j->eta[bi];
     int64_t err = NATIVE_OK;
     if (j->algorithm == ALG_Q || j->algorithm == ALG_JUDGED) {
         float q_next = -INFINITY;
@@ -546,7 +548,8 @@ static int64_t run_learner(const Job *j, int64_t bi) {
         err = mdp_step(j, s, action, j->K > 1 ? uniform(j->key_transition[bi], counter) : 0.0, &next, &reward,
                        &terminated, &bad);
         if (UNLIKELY(err)) break;
-        err = learner_update(j, bi, row, power, V, Q, s, action, reward, next, terminated, &delta, &bad);
+        err = learner_update(j, bi, row, power, V, Q, s, action, reward, next, terminated, (float)j->gamma[bi],
+                             &delta, &bad);
         if (UNLIKELY(err)) break;
         /* bookkeeping (TabularLearner.step) */
         ep_steps += 1;
@@ -810,7 +813,8 @@ int64_t qirl_native_apply(const Job *j, int64_t bi, int64_t n, const int64_t *s,
         } else { /* value.td0_update_'s error */
             td_error[i] = r[i] + gamma * (term[i] ? 0.0f : V[ni]) - V[si];
         }
-        int64_t bad = 0, err = learner_update(j, bi, row, power, V, Q, si, ai, r[i], ni, term[i], &delta, &bad);
+        int64_t bad = 0, err = learner_update(j, bi, row, power, V, Q, si, ai, r[i], ni, term[i], (float)j->gamma[bi],
+                                                  &delta, &bad);
         if (UNLIKELY(err)) return info[0] = i, info[1] = bad, err;
         prob[i] = row ? power[ai] : 0.0f;
         iters[i] = 0;

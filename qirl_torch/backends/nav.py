@@ -21,7 +21,7 @@ from .native import _Job, _f64, _i64, _ptr
 #: env kinds of nav_kernel.c
 GRID, CORRIDOR = 0, 1
 #: the kernel's fixed-size buffers
-MAX_SENSORS, MAX_PATH, MAX_SUBSTEPS = 64, 64, 64
+MAX_SENSORS, MAX_PATH, MAX_SUBSTEPS, MAX_N_STEP = 64, 64, 64, 256
 
 
 class _NavJob(ctypes.Structure):
@@ -47,6 +47,8 @@ class _NavJob(ctypes.Structure):
                                        "state", "next_state", "action", "reward", "terminated", "truncated", "episode_steps",
                                        "episode_return", "episode", "finished", "rec_steps", "rec_returns",
                                        "rec_success", "rec_terminated")]
+                + [("n_step", _i64)] + [(n, _ptr) for n in ("pending_state", "pending_action", "pending_reward",
+                                                              "pending_count")]
                 + [("counter", _i64), ("status", _ptr), ("status_value", _ptr)])
 
 

@@ -35,6 +35,7 @@
 #define NAV_MAX_SENSORS 64
 #define NAV_MAX_PATH 64
 #define NAV_MAX_SUBSTEPS 64
+#define NAV_MAX_N_STEP 256
 
 enum { NAV_GRID = 0, NAV_CORRIDOR = 1 };
 enum { TASK_NAVIGATION = 0, TASK_WANDER = 1 };
@@ -91,6 +92,11 @@ enum { TASK_NAVIGATION = 0, TASK_WANDER = 1 };
     /* per learner: episodes done [L], finished [L], records [L, E] */                                       \
     F(int64_t *, episode) F(uint8_t *, finished) F(int64_t *, rec_steps) F(float *, rec_returns)             \
     F(uint8_t *, rec_success) F(uint8_t *, rec_terminated)                                                   \
+    /* n-step returns (nav_pending_update): n_step (1: one-step updates, the rest unused); per robot its     \
+       pending transitions of this episode, oldest first: states, actions [B, n_step], rewards [B, n_step]  \
+       float32, and their count [B] (in [0, n_step) between steps) */                                        \
+    F(int64_t, n_step) F(int64_t *, pending_state) F(int64_t *, pending_action) F(float *, pending_reward)    \
+    F(int64_t *, pending_count)                                                                              \
     /* the lockstep counter; out per learner: status (0 or an ERR_ code) and the offending value */          \
     F(int64_t, counter) F(int64_t *, status) F(int64_t *, status_value)
 
@@ -416,6 +422,54 @@ static void nav_move(const NavJob *nv, int64_t b0, int64_t b1) {
         for (int64_t b = b0; b < b1; b++) nv->next_state[b] = grid_observe(nv, b, nv->action[b]);
 }
 
+/* n-step returns (NavRunner(n_step=n); qirl_torch/n_step.py is the readable oracle). Robot b's transition
+   (s, a, r) joins its pending list of this episode. When the list holds n, its oldest (s_0, a_0) is updated
+   with the return G_0 = r_0 + gamma r_1 + ... + gamma^(n-1) r_(n-1) and the discount gamma^n on the
+   successor `next`, and leaves the list. When the episode ends (terminated or truncated), every pending
+   transition k, oldest first, is updated with G_k = r_k + gamma G_(k+1) (the rewards to the end) and the
+   discount gamma^(m-k) (m pending), bootstrapped from `next` at a truncation, not at a termination, and
+   the list is emptied. Returns in float64 (Horner, from the newest), rounded to float32 as the reward;
+   discounts gamma^i by repeated float64 products, rounded to float32. Each update reads the tables as the
+   previous one left them. 0, or an ERR_ code with *bad (ERR_PENDING: nothing read out of range). */
+static int64_t nav_pending_update(const Job *j, const NavJob *nv, int64_t l, int64_t b, int64_t s, int64_t a,
+                                  float reward, int64_t next, uint8_t term, uint8_t trunc, float *V, float *Q,
+                                  int64_t *bad) {
+    const int64_t n = nv->n_step, A = j->A, S = j->S;
+    int64_t *ps = nv->pending_state + b * n, *pa = nv->pending_action + b * n, m = nv->pending_count[b];
+    float *pr = nv->pending_reward + b * n, power[MAX_ACTIONS], delta;
+    if (UNLIKELY(n > NAV_MAX_N_STEP)) return *bad = n, ERR_PENDING;
+    if (UNLIKELY(OUTSIDE(m, n))) return *bad = m, ERR_PENDING;
+    ps[m] = s, pa[m] = a, pr[m] = reward, m += 1;
+    const int ended = term || trunc;
+    if (m < n && !ended) return nv->pending_count[b] = m, NATIVE_OK;
+    const double gamma = j->gamma[l];
+    double ret[NAV_MAX_N_STEP];
+    ret[m - 1] = (double)pr[m - 1];
+    for (int64_t k = m - 2; k >= 0; k--) ret[k] = (double)pr[k] + gamma * ret[k + 1];
+    const int64_t updates = ended ? m : 1;
+    for (int64_t k = 0; k < updates; k++) {
+        const int64_t sk = ps[k], ak = pa[k];
+        if (UNLIKELY(OUTSIDE(sk, S))) return *bad = sk, ERR_PENDING;
+        if (UNLIKELY(OUTSIDE(ak, A))) return *bad = ak, ERR_PENDING;
+        double discount = 1.0;
+        for (int64_t i = k; i < m; i++) discount *= gamma;
+        float *row = table_row(j, j->amp, l, sk, A * 2);
+        if (row)
+            for (int64_t x = 0; x < A; x++) power[x] = row[2 * x] * row[2 * x] + row[2 * x + 1] * row[2 * x + 1];
+        int64_t err = learner_update(j, l, row, power, V, Q, sk, ak, (float)ret[k], next, term, (float)discount,
+                                     &delta, bad);
+        if (UNLIKELY(err)) return err;
+    }
+    if (ended) {
+        m = 0;
+    } else { /* the oldest left: shift the rest down */
+        for (int64_t k = 1; k < m; k++) ps[k - 1] = ps[k], pa[k - 1] = pa[k], pr[k - 1] = pr[k];
+        m -= 1;
+    }
+    nv->pending_count[b] = m;
+    return NATIVE_OK;
+}
+
 /* the update pass of learner l (its robots in order) and its records; 0 or an ERR_ code (status set) */
 static int64_t nav_update(const Job *j, const NavJob *nv, int64_t l, int64_t b1, int64_t *n_done) {
     const int64_t S = j->S, A = j->A, R = nv->R, E = nv->E;
@@ -428,9 +482,14 @@ static int64_t nav_update(const Job *j, const NavJob *nv, int64_t l, int64_t b1,
         uint8_t term = nv->terminated[b], trunc = nv->truncated[b];
         if (active) {
             float *row = table_row(j, j->amp, l, s, A * 2), delta;
-            if (row) /* the row as the previous robots' updates left it */
-                for (int64_t x = 0; x < A; x++) power[x] = row[2 * x] * row[2 * x] + row[2 * x + 1] * row[2 * x + 1];
-            int64_t err = learner_update(j, l, row, power, V, Q, s, a, reward, next, term, &delta, &bad);
+            int64_t err;
+            if (nv->n_step > 1) {
+                err = nav_pending_update(j, nv, l, b, s, a, reward, next, term, trunc, V, Q, &bad);
+            } else {
+                if (row) /* the row as the previous robots' updates left it */
+                    for (int64_t x = 0; x < A; x++) power[x] = row[2 * x] * row[2 * x] + row[2 * x + 1] * row[2 * x + 1];
+                err = learner_update(j, l, row, power, V, Q, s, a, reward, next, term, (float)j->gamma[l], &delta, &bad);
+            }
             if (UNLIKELY(err)) {
                 nv->status[l] = err, nv->status_value[l] = bad;
                 return err;
