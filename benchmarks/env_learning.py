@@ -8,7 +8,8 @@ seeds, after a few warm-up steps; and the ratio. ``--robots R`` adds NavRunner r
 per learner (B / R learners; the rate counts robot-steps, each one table update).
 
 Run: ``OMP_NUM_THREADS=2 python benchmarks/env_learning.py [--threads 2] [--batch 1024 4096]
-[--steps 200] [--oracle-steps 20] [--update-frames 4096] [--json out.json]``.
+[--steps 200] [--oracle-steps 20] [--n-steps 4 32] [--update-frames 4096] [--json out.json]``.
+``--n-steps``: NavRunner rows with n-step returns (``n_step``; judged-action and Q-learning), learner-steps/s.
 
 ``--update-frames``: also TorchRL's ``TabularUpdate`` on one shared table, ``backend="readable"``
 (one core call per transition) vs ``"native"`` (the batch in one C call), frames/s.
@@ -37,6 +38,8 @@ parser.add_argument("--steps", type=int, default=200, help="timed NavRunner step
 parser.add_argument("--oracle-steps", type=int, default=20, help="timed EnvRunner steps")
 parser.add_argument("--algorithms", nargs="+", default=["matched+shrink", "judged-action", "q"])
 parser.add_argument("--envs", nargs="+", default=["wander", "navigation", "corridor"])
+parser.add_argument("--n-steps", type=int, nargs="*", default=[4, 32],
+                    help="also NavRunner with n-step returns (n_step) for the algorithms with a Q table")
 parser.add_argument("--robots", type=int, default=64, help="also NavRunner with this many robots per learner (0: no)")
 parser.add_argument("--update-frames", type=int, default=4096,
                     help="also time TorchRL's TabularUpdate on one shared table, readable vs native, on a batch "
@@ -95,6 +98,12 @@ for env_name in args.envs:
             rows.append(row)
             print(f"{env_name:10s} {alg:15s} B={B:5d} R=1   EnvRunner {old:9.3g}/s  NavRunner {new:9.3g}/s  "
                   f"x{new / old:6.1f}", flush=True)
+            for n in args.n_steps if alg in ("judged-action", "q") else ():
+                new_n = nav_rate(NavRunner(make_env(env_name, B), algorithm(alg, disc.num_states, A), hp(B), E, disc,
+                                           n_step=n), B, args.steps)
+                rows.append({"env": env_name, "algorithm": alg, "B": B, "robots_per_learner": 1, "n_step": n,
+                             "threads": args.threads, "navrunner_steps_per_s": new_n})
+                print(f"{env_name:10s} {alg:15s} B={B:5d} R=1   n_step={n:<3d} NavRunner {new_n:9.3g}/s", flush=True)
             R = args.robots
             if R > 1 and B % R == 0:
                 new_r = nav_rate(NavRunner(make_env(env_name, B), algorithm(alg, disc.num_states, A), hp(B // R), E * R,

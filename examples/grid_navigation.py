@@ -97,8 +97,10 @@ def hyperparameters(name: str, L: int, args) -> Hyperparameters:
 
 def part_hyperparameters(hp0: Hyperparameters, part: int, parts: int, args) -> Hyperparameters:
     """The learners' hyperparameters in part ``part`` of ``parts``: ``hp0`` with eta decaying to
-    ``--eta-final`` and epsilon to ``--epsilon-final`` in the second half (each constant without its flag)."""
-    return scheduled_hyperparameters(hp0, part, parts, eta=args.eta_final, epsilon=args.epsilon_final)
+    ``--eta-final``, epsilon to ``--epsilon-final`` and the temperature to ``--tau-final`` in the second
+    half (each constant without its flag)."""
+    return scheduled_hyperparameters(hp0, part, parts, eta=args.eta_final, epsilon=args.epsilon_final,
+                                     temperature=args.tau_final)
 
 
 def make_runner(name, map_name, task, L, steps, args, disc, pair=None, env_seed=0):
@@ -117,7 +119,7 @@ def make_runner(name, map_name, task, L, steps, args, disc, pair=None, env_seed=
 def state_tag(args) -> str:
     """Suffix of the navigation parts' file names: "" for 2048 states, "_distN" with N distance bins,
     "_blockedE" with a blocked edge E != 10 cells, "_bearN" with N != 8 bearing sectors, "_move" with the last move, "_nearest" with the nearest flag, "_es" with exploring starts, "_shapeC"
-    with shaping C, "_etatoE" with a step-size schedule, "_epstoE" with an epsilon schedule, "_nN" with N-step returns."""
+    with shaping C, "_etatoE" with a step-size schedule, "_epstoE" / "_tautoT" with an epsilon / temperature schedule, "_nN" with N-step returns."""
     tag = (f"_dist{len(args.distance_edges) + 1}" if args.distance_edges else "") + (
         f"_blocked{args.blocked_edge:g}" if args.blocked_edge != 10 else "")
     return (tag + (f"_bear{args.bearings}" if args.bearings != 8 else "") + ("_move" if args.last_move else "") + ("_nearest" if args.nearest else "")
@@ -125,6 +127,7 @@ def state_tag(args) -> str:
             + (f"g{args.shaping_gamma:g}" if args.shaping and args.shaping_gamma != 1 else "")
             + (f"_etato{args.eta_final:g}" if args.eta_final is not None else "")
             + (f"_epsto{args.epsilon_final:g}" if args.epsilon_final is not None else "")
+            + (f"_tauto{args.tau_final:g}" if args.tau_final is not None else "")
             + (f"_n{args.n_step}" if args.n_step > 1 else ""))
 
 
@@ -675,6 +678,9 @@ def main(argv=None) -> list[str]:
                         help="fig7/random: update with n-step returns (NavRunner n_step; qirl_torch.n_step) for the "
                              "methods with a Q table; the paper's rule stays one-step (suffix _nN; default 1)")
     parser.add_argument("--tau", type=float, default=1.0, help="Boltzmann temperature")
+    parser.add_argument("--tau-final", type=float, default=None,
+                        help="fig7/random: the temperature decays as the step size to this in the last part "
+                             "(suffix _tautoT; default: constant --tau)")
     parser.add_argument("--wander-steps", type=float, default=None, help="frames per learner, Fig. 6 (default 1e6; quick 1e5)")
     parser.add_argument("--nav-steps", type=float, default=None, help="frames per learner, Fig. 7 (default 2e6; quick 1e5)")
     parser.add_argument("--random-steps", type=float, default=None,
