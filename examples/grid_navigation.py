@@ -499,8 +499,6 @@ def random_pairs(args, written) -> dict:
     print(f"Random starts and goals: {L} seeds x {T:.0e} steps per method and map, {disc.num_states} states; greedy "
           f"success on {P} held-out start-goal pairs per map")
     out = {}
-    fig, axes = plt.subplots(1, len(args.maps), figsize=(5.5 * len(args.maps), 3.8), squeeze=False)
-    axes = axes[0]
     for k, map_name in enumerate(args.maps):
         params = nav_params(args)
         world = GridWorld(map_name, params)
@@ -536,18 +534,46 @@ def random_pairs(args, written) -> dict:
                   f"own (sampled) policy {fmt_ci(r['own_policy_held_out_success'], 3)} (collided "
                   f"{r['own_policy_held_out_collisions']:.3f}); time-limit loops by distinct cells {r['time_limit_loops']}  "
                   f"({wall:.0f} s)", flush=True)
+    plot_random_pairs(out, os.path.join(args.figures, f"gridnav_random_pairs{state_tag(args)}.png"), written)
+    return out
+
+
+def plot_random_pairs(out: dict, path: str, written) -> None:
+    """The random-pairs learning curves, one panel per map: ``out[map][method]`` holds ``frames`` and
+    ``curve`` ``[L, checkpoints]`` (greedy success per seed on the held-out pairs), as :func:`random_pairs`
+    returns them (or ``--merge`` reads them from result files)."""
+    maps = list(out)
+    fig, axes = plt.subplots(1, len(maps), figsize=(5.5 * len(maps), 3.8), squeeze=False)
+    axes = axes[0]
+    for k, map_name in enumerate(maps):
+        for name, r in out[map_name].items():
+            curve = np.asarray(r["curve"])
             m, lo, hi = band(curve)
-            axes[k].plot(x, m, color=COLORS[name], label=LABELS[name])
-            axes[k].fill_between(x, lo, hi, color=COLORS[name], alpha=0.2)
+            axes[k].plot(r["frames"], m, color=COLORS[name], label=LABELS[name])
+            axes[k].fill_between(r["frames"], lo, hi, color=COLORS[name], alpha=0.2)
         axes[k].set_title(f"{map_name} map", fontsize=9)
         axes[k].set_xlabel("training frames (env steps per learner)")
-        axes[k].set_ylabel(f"greedy success, {P} held-out pairs")
+        axes[k].set_ylabel("greedy success, 100 held-out pairs")
         axes[k].set_ylim(-0.03, 1.03)
     axes[0].legend(fontsize=8)
-    fig.suptitle(f"Random starts and goals: mean of {L} seeds, 95 % bootstrap bands", fontsize=10)
+    seeds = {np.asarray(r["curve"]).shape[0] for per_map in out.values() for r in per_map.values()}
+    fig.suptitle(f"Random starts and goals: mean of {'/'.join(map(str, sorted(seeds)))} seeds, 95 % bootstrap bands",
+                 fontsize=10)
     fig.tight_layout()
-    save(fig, os.path.join(args.figures, f"gridnav_random_pairs{state_tag(args)}.png"), written)
-    return out
+    save(fig, path, written)
+
+
+def merge_random_pairs(files: list[str], path: str) -> list[str]:
+    """``--merge``: one random-pairs figure from the ``random`` parts of several result files (the
+    methods of each, by map, in file order; a method in two files: the later one's)."""
+    out = {}
+    for f in files:
+        with open(f) as fh:
+            for map_name, per_method in json.load(fh)["random"].items():
+                out.setdefault(map_name, {}).update(per_method)
+    written = []
+    plot_random_pairs(out, path, written)
+    return written
 
 
 def bearing_follower(disc: RangeDiscretizer, order=(0, -1, 1, -2, 2, -3, 3, 4)) -> torch.Tensor:
@@ -711,8 +737,15 @@ def main(argv=None) -> list[str]:
                              "(exploring starts; the goal stays fixed and the evaluations start at the fixed start)")
     parser.add_argument("--checkpoints", type=int, default=None,
                         help="greedy evaluations along training (default 20; quick 5)")
+    parser.add_argument("--merge", nargs="+", default=None, metavar="JSON",
+                        help="draw one random-pairs figure from these result files (no training) to "
+                             "--figures/--out, named by --merge-name")
+    parser.add_argument("--merge-name", default="gridnav_random_pairs_merged.png")
     args = parser.parse_args(argv)
     args.figures = args.figures or args.out
+    if args.merge:
+        os.makedirs(args.figures, exist_ok=True)
+        return merge_random_pairs(args.merge, os.path.join(args.figures, args.merge_name))
     # explicit flags win over --quick's budgets
     for name, full, quick in (("wander_steps", 1e6, 1e5), ("nav_steps", 2e6, 1e5), ("random_steps", 2e6, 2e5),
                               ("checkpoints", 20, 5)):
