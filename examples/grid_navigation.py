@@ -89,10 +89,11 @@ def algorithm(name: str, num_states: int):
 
 
 def hyperparameters(name: str, L: int, args) -> Hyperparameters:
-    """``L`` learners, seeds ``0..L-1``; gamma 0.99 (paper), eta ``--eta``, epsilon ``--epsilon``, tau ``--tau``."""
+    """``L`` learners, seeds ``S..S+L-1`` (S = ``--first-seed``, default 0); gamma 0.99 (paper), eta ``--eta``,
+    epsilon ``--epsilon``, tau ``--tau``."""
     extra = {} if name.startswith("q-") else config_hyperparameters(name)  # k, phases; --epsilon wins
     return Hyperparameters.create(L, **{**extra, **dict(eta=args.eta, gamma=0.99, epsilon=args.epsilon,
-                                                        temperature=args.tau, seed=list(range(L)))})
+                                                        temperature=args.tau, seed=list(range(args.first_seed, args.first_seed + L)))})
 
 
 def part_hyperparameters(hp0: Hyperparameters, part: int, parts: int, args) -> Hyperparameters:
@@ -103,13 +104,13 @@ def part_hyperparameters(hp0: Hyperparameters, part: int, parts: int, args) -> H
                                      temperature=args.tau_final)
 
 
-def make_runner(name, map_name, task, L, steps, args, disc, pair=None, env_seed=0):
+def make_runner(name, map_name, task, L, steps, args, disc, pair=None, env_seed=None):
     """A NavRunner of ``L`` one-robot learners; ``pair`` = (start, goal) fixes every episode's cells
     (``GridParams.start``, ``.goal``). ``runner.core`` is the env's ``GridWorld`` (for rollouts)."""
     start, goal = pair if pair is not None else (None, None)
     params = (GridParams(task="wander", max_steps=args.wander_limit, start=start) if task == "wander"
               else nav_params(args, start=start, goal=goal))
-    env = GridNavEnv(L, map_name, params=params, seed=env_seed)
+    env = GridNavEnv(L, map_name, params=params, seed=args.first_seed if env_seed is None else env_seed)
     episodes = steps // 2 + 100 if task == "wander" else steps // 4 + 100  # the record's room
     # n-step returns need a Q table: the paper's rule (values only) runs one-step updates at any --n-step
     n_step = 1 if name == "paper" or task == "wander" else args.n_step
@@ -119,7 +120,7 @@ def make_runner(name, map_name, task, L, steps, args, disc, pair=None, env_seed=
 def state_tag(args) -> str:
     """Suffix of the navigation parts' file names: "" for 2048 states, "_distN" with N distance bins,
     "_blockedE" with a blocked edge E != 10 cells, "_bearN" with N != 8 bearing sectors, "_move" with the last move, "_nearest" with the nearest flag, "_es" with exploring starts, "_shapeC"
-    with shaping C, "_etatoE" with a step-size schedule, "_epstoE" / "_tautoT" with an epsilon / temperature schedule, "_nN" with N-step returns."""
+    with shaping C, "_etatoE" with a step-size schedule, "_epstoE" / "_tautoT" with an epsilon / temperature schedule, "_nN" with N-step returns, "_seedS" / "_pairsP" with other seeds."""
     tag = (f"_dist{len(args.distance_edges) + 1}" if args.distance_edges else "") + (
         f"_blocked{args.blocked_edge:g}" if args.blocked_edge != 10 else "")
     return (tag + (f"_bear{args.bearings}" if args.bearings != 8 else "") + ("_move" if args.last_move else "") + ("_nearest" if args.nearest else "")
@@ -128,7 +129,8 @@ def state_tag(args) -> str:
             + (f"_etato{args.eta_final:g}" if args.eta_final is not None else "")
             + (f"_epsto{args.epsilon_final:g}" if args.epsilon_final is not None else "")
             + (f"_tauto{args.tau_final:g}" if args.tau_final is not None else "")
-            + (f"_n{args.n_step}" if args.n_step > 1 else ""))
+            + (f"_n{args.n_step}" if args.n_step > 1 else "")
+            + (f"_seed{args.first_seed}" if args.first_seed else "") + (f"_pairs{args.pairs_seed}" if args.pairs_seed != 12345 else ""))
 
 
 def navigation_discretizer(args) -> RangeDiscretizer:
@@ -502,8 +504,8 @@ def random_pairs(args, written) -> dict:
     for k, map_name in enumerate(args.maps):
         params = nav_params(args)
         world = GridWorld(map_name, params)
-        # held-out pairs: another generator than the training env's (seed 0)
-        state, _ = world.reset(P, torch.Generator().manual_seed(12345))
+        # held-out pairs: another generator (--pairs-seed) than the training env's (--first-seed)
+        state, _ = world.reset(P, torch.Generator().manual_seed(args.pairs_seed))
         starts, goals = state.xy.clone(), state.goal.clone()
         for name in args.methods:
             t0 = time.perf_counter()
@@ -644,7 +646,7 @@ def reference(args, written) -> dict:
         gj = greedy_rollout(world, policy, disc, torch.zeros(200, dtype=torch.int64), torch.Generator().manual_seed(0),
                             args.nav_limit, start=jit)
         rw = GridWorld(map_name, nav_params(args))
-        state, _ = rw.reset(100, torch.Generator().manual_seed(12345))  # the held-out pairs of the "random" part
+        state, _ = rw.reset(100, torch.Generator().manual_seed(args.pairs_seed))  # the held-out pairs of the "random" part
         gr = greedy_rollout(rw, policy, disc, torch.zeros(100, dtype=torch.int64), torch.Generator().manual_seed(0),
                             args.nav_limit, start=state.xy, goal=state.goal)
         out[map_name] = {"fixed_success": bool(g["success"][0]), "fixed_steps": int(g["steps"][0]),
@@ -691,6 +693,11 @@ def main(argv=None) -> list[str]:
                         help="frames 1e5 (fig6, fig7), 2e5 (random), 5 greedy evaluations, unless given: all parts "
                              "in about 4 minutes on 2 cores")
     parser.add_argument("--seeds", type=int, default=10, help="learners (seeds) per method")
+    parser.add_argument("--first-seed", type=int, default=0,
+                        help="learner seeds --first-seed .. + --seeds - 1, and the training env's seed (default 0; "
+                             "suffix _seedS): fresh seeds for a confirmation run")
+    parser.add_argument("--pairs-seed", type=int, default=12345,
+                        help="random: the generator seed of the 100 held-out start-goal pairs (default 12345; suffix _pairsP)")
     parser.add_argument("--eta", type=float, default=0.1, help="learning rate (the paper: 0.01)")
     parser.add_argument("--eta-final", type=float, default=None,
                         help="fig7/random: a step-size schedule, --eta in the first half of the checkpoint parts, then "
