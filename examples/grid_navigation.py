@@ -130,7 +130,8 @@ def state_tag(args) -> str:
             + (f"_epsto{args.epsilon_final:g}" if args.epsilon_final is not None else "")
             + (f"_tauto{args.tau_final:g}" if args.tau_final is not None else "")
             + (f"_n{args.n_step}" if args.n_step > 1 else "")
-            + (f"_seed{args.first_seed}" if args.first_seed else "") + (f"_pairs{args.pairs_seed}" if args.pairs_seed != 12345 else ""))
+            + (f"_seed{args.first_seed}" if args.first_seed else "") + (f"_pairs{args.pairs_seed}" if args.pairs_seed != 12345 else "")
+            + (f"_{args.pairs}pairs" if args.pairs != 100 else ""))
 
 
 def navigation_discretizer(args) -> RangeDiscretizer:
@@ -497,7 +498,7 @@ def first_success_frames(res) -> list:
 # ------------------------------------------------------------------ random starts and goals
 def random_pairs(args, written) -> dict:
     disc = navigation_discretizer(args)
-    L, T, checks, P = args.seeds, args.random_steps, max(args.checkpoints // 2, 1), 100
+    L, T, checks, P = args.seeds, args.random_steps, max(args.checkpoints // 2, 1), args.pairs
     print(f"Random starts and goals: {L} seeds x {T:.0e} steps per method and map, {disc.num_states} states; greedy "
           f"success on {P} held-out start-goal pairs per map")
     out = {}
@@ -555,7 +556,7 @@ def plot_random_pairs(out: dict, path: str, written) -> None:
             axes[k].fill_between(r["frames"], lo, hi, color=COLORS[name], alpha=0.2)
         axes[k].set_title(f"{map_name} map", fontsize=9)
         axes[k].set_xlabel("training frames (env steps per learner)")
-        axes[k].set_ylabel("greedy success, 100 held-out pairs")
+        axes[k].set_ylabel("greedy success, held-out pairs")
         axes[k].set_ylim(-0.03, 1.03)
     axes[0].legend(fontsize=8)
     seeds = {np.asarray(r["curve"]).shape[0] for per_map in out.values() for r in per_map.values()}
@@ -646,27 +647,27 @@ def reference(args, written) -> dict:
         gj = greedy_rollout(world, policy, disc, torch.zeros(200, dtype=torch.int64), torch.Generator().manual_seed(0),
                             args.nav_limit, start=jit)
         rw = GridWorld(map_name, nav_params(args))
-        state, _ = rw.reset(100, torch.Generator().manual_seed(args.pairs_seed))  # the held-out pairs of the "random" part
-        gr = greedy_rollout(rw, policy, disc, torch.zeros(100, dtype=torch.int64), torch.Generator().manual_seed(0),
+        state, _ = rw.reset(args.pairs, torch.Generator().manual_seed(args.pairs_seed))  # the held-out pairs of the "random" part
+        gr = greedy_rollout(rw, policy, disc, torch.zeros(args.pairs, dtype=torch.int64), torch.Generator().manual_seed(0),
                             args.nav_limit, start=state.xy, goal=state.goal)
         out[map_name] = {"fixed_success": bool(g["success"][0]), "fixed_steps": int(g["steps"][0]),
                          "open_fraction": g["open_fraction"],
                          "jittered_success": proportion_ci(int(gj["success"].sum()), 200),
-                         "random_pairs_success": proportion_ci(int(gr["success"].sum()), 100),
+                         "random_pairs_success": proportion_ci(int(gr["success"].sum()), args.pairs),
                          "random_pairs_collided": float(gr["collided"].double().mean())}
         r = out[map_name]
         print(f"  {map_name:9s} fixed pair: {'goal' if r['fixed_success'] else 'failed'} in {r['fixed_steps']} steps "
               f"({r['open_fraction']:.2f} of them in the open-field state); jittered starts {fmt_ci(r['jittered_success'], 2)}; "
-              f"100 held-out random pairs {fmt_ci(r['random_pairs_success'], 2)} (collided {r['random_pairs_collided']:.2f})")
+              f"{args.pairs} held-out random pairs {fmt_ci(r['random_pairs_success'], 2)} (collided {r['random_pairs_collided']:.2f})")
         for name, memory_policy in memory_followers(disc).items():  # with --last-move (and --nearest)
-            gm = greedy_rollout(rw, memory_policy, disc, torch.zeros(100, dtype=torch.int64), torch.Generator().manual_seed(0),
+            gm = greedy_rollout(rw, memory_policy, disc, torch.zeros(args.pairs, dtype=torch.int64), torch.Generator().manual_seed(0),
                                 args.nav_limit, start=state.xy, goal=state.goal, keep_paths=True)
             r.setdefault("memory_policies", {})[name] = {
-                "random_pairs_success": proportion_ci(int(gm["success"].sum()), 100),
+                "random_pairs_success": proportion_ci(int(gm["success"].sum()), args.pairs),
                 "random_pairs_collided": float(gm["collided"].double().mean()),
                 "time_limit_loops": loop_histogram(gm["loop_cells"])}
             mr = r["memory_policies"][name]
-            print(f"  {map_name:9s} {name} (hand-written, reads the memory): 100 held-out random pairs "
+            print(f"  {map_name:9s} {name} (hand-written, reads the memory): {args.pairs} held-out random pairs "
                   f"{fmt_ci(mr['random_pairs_success'], 2)} (collided {mr['random_pairs_collided']:.2f}; time-limit loops "
                   f"by distinct cells {mr['time_limit_loops']})")
         fig, ax = plt.subplots(figsize=(6, 4.4))
@@ -697,7 +698,9 @@ def main(argv=None) -> list[str]:
                         help="learner seeds --first-seed .. + --seeds - 1, and the training env's seed (default 0; "
                              "suffix _seedS): fresh seeds for a confirmation run")
     parser.add_argument("--pairs-seed", type=int, default=12345,
-                        help="random: the generator seed of the 100 held-out start-goal pairs (default 12345; suffix _pairsP)")
+                        help="random/reference: the generator seed of the held-out start-goal pairs (default 12345; suffix _pairsP)")
+    parser.add_argument("--pairs", type=int, default=100,
+                        help="random/reference: the number of held-out start-goal pairs (default 100; suffix _NNNpairs)")
     parser.add_argument("--eta", type=float, default=0.1, help="learning rate (the paper: 0.01)")
     parser.add_argument("--eta-final", type=float, default=None,
                         help="fig7/random: a step-size schedule, --eta in the first half of the checkpoint parts, then "
