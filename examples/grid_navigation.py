@@ -104,13 +104,13 @@ def part_hyperparameters(hp0: Hyperparameters, part: int, parts: int, args) -> H
                                      temperature=args.tau_final)
 
 
-def make_runner(name, map_name, task, L, steps, args, disc, pair=None, env_seed=None):
+def make_runner(name, map_name, task, L, steps, args, disc, pair=None):
     """A NavRunner of ``L`` one-robot learners; ``pair`` = (start, goal) fixes every episode's cells
     (``GridParams.start``, ``.goal``). ``runner.core`` is the env's ``GridWorld`` (for rollouts)."""
     start, goal = pair if pair is not None else (None, None)
     params = (GridParams(task="wander", max_steps=args.wander_limit, start=start) if task == "wander"
               else nav_params(args, start=start, goal=goal))
-    env = GridNavEnv(L, map_name, params=params, seed=args.first_seed if env_seed is None else env_seed)
+    env = GridNavEnv(L, map_name, params=params, seed=args.first_seed)
     episodes = steps // 2 + 100 if task == "wander" else steps // 4 + 100  # the record's room
     # n-step returns need a Q table: the paper's rule (values only) runs one-step updates at any --n-step
     n_step = 1 if name == "paper" or task == "wander" else args.n_step
@@ -502,7 +502,7 @@ def random_pairs(args, written) -> dict:
     print(f"Random starts and goals: {L} seeds x {T:.0e} steps per method and map, {disc.num_states} states; greedy "
           f"success on {P} held-out start-goal pairs per map")
     out = {}
-    for k, map_name in enumerate(args.maps):
+    for map_name in args.maps:
         params = nav_params(args)
         world = GridWorld(map_name, params)
         # held-out pairs: another generator (--pairs-seed) than the training env's (--first-seed)

@@ -150,9 +150,7 @@ class EnvRunner:
         }
         self._table_specs, self._state_specs = specs(self.tables), specs(self.state)
         self._td = None
-        self.n_step = check_n_step(n_step)
-        if n_step > 1 and "q" not in self.tables:
-            raise ValueError(f"n_step > 1 needs a learner with a Q table (QLearning, JudgedQiRL), got {algorithm!r}")
+        self.n_step = check_n_step(n_step, self.tables, algorithm)
         self.pending = empty_pending(B, n_step, device)
 
     # ------------------------------------------------------------------ pieces

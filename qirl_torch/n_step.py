@@ -35,10 +35,13 @@ import torch
 MAX_N_STEP = 256
 
 
-def check_n_step(n_step) -> int:
-    """``n_step`` as an int in [1, MAX_N_STEP] (``ValueError`` naming the value otherwise)."""
+def check_n_step(n_step, tables: dict, algorithm) -> int:
+    """``n_step`` as an int in [1, MAX_N_STEP], and n > 1 only for a learner whose ``tables`` hold a
+    Q table (QLearning, JudgedQiRL): ``ValueError`` naming the value or the algorithm otherwise."""
     if isinstance(n_step, bool) or not isinstance(n_step, int) or not 1 <= n_step <= MAX_N_STEP:
         raise ValueError(f"n_step must be an int in [1, {MAX_N_STEP}], got {n_step!r}")
+    if n_step > 1 and "q" not in tables:
+        raise ValueError(f"n_step > 1 needs a learner with a Q table (QLearning, JudgedQiRL), got {algorithm!r}")
     return n_step
 
 

@@ -114,7 +114,6 @@ class NavRunner:
             raise TypeError(f"hparams must be Hyperparameters, got {type(hparams).__name__}")
         check_count(num_episodes, "num_episodes")
         check_count(robots_per_learner, "robots_per_learner")
-        self.n_step = check_n_step(n_step)
         if core.device.type != "cpu":
             raise ValueError(f"NavRunner runs on the CPU (a C kernel); the env is on {core.device}: use EnvRunner there")
         if len(env.batch_size) != 1:
@@ -166,9 +165,8 @@ class NavRunner:
             "episode": z(L), "finished": z(L, dtype=u8), "steps": z(L, E), "returns": z(L, E, dtype=f32),
             "success": z(L, E, dtype=u8), "rec_terminated": z(L, E, dtype=u8), "status": z(L), "status_value": z(L),
         }
+        self.n_step = check_n_step(n_step, self.tables, algorithm)
         if n_step > 1:
-            if "q" not in self.tables:
-                raise ValueError(f"n_step > 1 needs a learner with a Q table (QLearning, JudgedQiRL), got {algorithm!r}")
             self.state.update({f"pending_{k}": v for k, v in empty_pending(B, n_step).items()})
         self.counter = 0
         self._started = False
@@ -537,17 +535,16 @@ class NavRunner:
         _check_layout(st, specs(self.state), where)
         S, A, E, R = self.num_states, self.num_actions, self.num_episodes, self.robots_per_learner
         limit = self.core.params.max_steps
-        for key, hi in (("state", S - 1), ("next_state", S - 1), ("action", A - 1), ("episode_steps", limit),
-                        ("episode", E + R - 1), ("steps", limit)):
+        bounds = [("state", S - 1), ("next_state", S - 1), ("action", A - 1), ("episode_steps", limit),
+                  ("episode", E + R - 1), ("steps", limit)]
+        if self.n_step > 1:  # what the kernel indexes with: the pending transitions' states, actions, counts
+            bounds += [("pending_state", S - 1), ("pending_action", A - 1), ("pending_count", self.n_step - 1)]
+        for key, hi in bounds:
             _check_interval(st[key], f"{where}[{key!r}]", 0, hi)
         for key in ("terminated", "truncated", "finished", "success", "rec_terminated"):
             _check_interval(st[key], f"{where}[{key!r}]", 0, 1)
-        for key in ("reward", "episode_return", "returns"):
+        for key in ("reward", "episode_return", "returns") + (("pending_reward",) if self.n_step > 1 else ()):
             _check_finite(st[key], f"{where}[{key!r}]")
-        if self.n_step > 1:  # what the kernel indexes with: the pending transitions' states, actions, counts
-            for key, hi in (("pending_state", S - 1), ("pending_action", A - 1), ("pending_count", self.n_step - 1)):
-                _check_interval(st[key], f"{where}[{key!r}]", 0, hi)
-            _check_finite(st["pending_reward"], f"{where}['pending_reward']")
         _check_interval(st["status"], f"{where}['status'] (a runner that stopped on an error)", 0, 0)
         wrong = (st["finished"] == 1) != (st["episode"] >= E)
         if bool(wrong.any()):

@@ -84,7 +84,7 @@ def test_env_runner_n_step_one_is_the_one_step_runner():
 def test_bad_input_is_refused():
     for bad in (0, MAX_N_STEP + 1, True, 2.0, None):
         with pytest.raises(ValueError, match="n_step must be an int"):
-            check_n_step(bad)
+            check_n_step(bad, {"q": None}, "QLearning")
     hp = Hyperparameters.create(2, seed=[0, 1])
     disc = RangeDiscretizer(16, edges=(10.0,), bearing_sectors=8)
     with pytest.raises(ValueError, match="needs a learner with a Q table"):
