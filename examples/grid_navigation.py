@@ -17,7 +17,8 @@ Parts (``--parts``):
   +100 at the goal, -100 on a collision, state 256 range states x 8 goal-bearing sectors = 2048.
   Greedy success from the fixed start, measured along training; greedy trajectories drawn.
 * ``random``, beyond the paper: random starts and goals (the goal bearing in the state) in training;
-  greedy success on held-out start-goal pairs (drawn from another generator).
+  greedy success on held-out start-goal pairs (drawn from another generator); for the judged QiRL
+  methods also that of argmax Q of their Q table (:func:`judge_greedy`), beside their most probable action.
 * ``reference``: a hand-written memoryless policy over the same 2048 states (:func:`bearing_follower`)
   on the fixed pairs and the held-out pairs: what this discretisation allows, without learning.
 
@@ -207,6 +208,13 @@ def own_policy(runner) -> torch.Tensor:
     q = tables["q"].transpose(0, 1)  # [S, L, A]: hp's per-learner [L] broadcast over states
     mask = runner.algorithm.action_mask[:, None, :].expand(q.shape)
     return selection_probabilities(q, mask, runner.algorithm.selection, hp).transpose(0, 1)
+
+
+def judge_greedy(runner) -> torch.Tensor:
+    """argmax Q over A(s) of a judged QiRL learner's Q table (lowest index on ties), int64 ``[L, S]``: the
+    deterministic policy of its judge, beside its own greedy policy (the most probable action)."""
+    q = runner.tables["q"]
+    return torch.where(runner.algorithm.action_mask, q, -torch.inf).argmax(-1)
 
 
 # ------------------------------------------------------------------ curves
@@ -537,6 +545,14 @@ def random_pairs(args, written) -> dict:
                   f"own (sampled) policy {fmt_ci(r['own_policy_held_out_success'], 3)} (collided "
                   f"{r['own_policy_held_out_collisions']:.3f}); time-limit loops by distinct cells {r['time_limit_loops']}  "
                   f"({wall:.0f} s)", flush=True)
+            if "q" in runner.tables and "amplitudes" in runner.tables:  # judged QiRL: its judge's argmax Q as well
+                gq = greedy_rollout(world, judge_greedy(runner), disc, learner, torch.Generator().manual_seed(0),
+                                    args.nav_limit, start=starts.repeat(L, 1), goal=goals.repeat(L, 1))
+                r["judge_greedy_held_out_success"] = mean_ci(gq["success"].reshape(L, P).double().mean(1).numpy())
+                r["judge_differs"] = float((runner.greedy_actions() != judge_greedy(runner)).double().mean())
+                print(f"  {map_name:9s} {name:17s} argmax Q of its judge on held-out pairs "
+                      f"{fmt_ci(r['judge_greedy_held_out_success'], 3)}; the most probable action differs from it in "
+                      f"{r['judge_differs']:.3f} of the states", flush=True)
     plot_random_pairs(out, os.path.join(args.figures, f"gridnav_random_pairs{state_tag(args)}.png"), written)
     return out
 
