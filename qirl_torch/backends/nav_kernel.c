@@ -443,16 +443,17 @@ static int64_t nav_pending_update(const Job *j, const NavJob *nv, int64_t l, int
     const int ended = term || trunc;
     if (m < n && !ended) return nv->pending_count[b] = m, NATIVE_OK;
     const double gamma = j->gamma[l];
-    double ret[NAV_MAX_N_STEP];
+    double ret[NAV_MAX_N_STEP], powers[NAV_MAX_N_STEP + 1];
     ret[m - 1] = (double)pr[m - 1];
     for (int64_t k = m - 2; k >= 0; k--) ret[k] = (double)pr[k] + gamma * ret[k + 1];
+    powers[0] = 1.0; /* gamma^i by repeated products, as qirl_torch/n_step.py */
+    for (int64_t i = 1; i <= m; i++) powers[i] = powers[i - 1] * gamma;
     const int64_t updates = ended ? m : 1;
     for (int64_t k = 0; k < updates; k++) {
         const int64_t sk = ps[k], ak = pa[k];
         if (UNLIKELY(OUTSIDE(sk, S))) return *bad = sk, ERR_PENDING;
         if (UNLIKELY(OUTSIDE(ak, A))) return *bad = ak, ERR_PENDING;
-        double discount = 1.0;
-        for (int64_t i = k; i < m; i++) discount *= gamma;
+        const double discount = powers[m - k];
         float *row = table_row(j, j->amp, l, sk, A * 2);
         if (row)
             for (int64_t x = 0; x < A; x++) power[x] = row[2 * x] * row[2 * x] + row[2 * x + 1] * row[2 * x + 1];
