@@ -47,6 +47,7 @@ explicit budget flags win over ``--quick``'s).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import platform
@@ -111,6 +112,8 @@ def make_runner(name, map_name, task, L, steps, args, disc, pair=None):
     start, goal = pair if pair is not None else (None, None)
     params = (GridParams(task="wander", max_steps=args.wander_limit, start=start) if task == "wander"
               else nav_params(args, start=start, goal=goal))
+    if task != "wander" and args.train_limit is not None:  # a shorter time limit in training only
+        params = dataclasses.replace(params, max_steps=args.train_limit)
     env = GridNavEnv(L, map_name, params=params, seed=args.first_seed)
     episodes = steps // 2 + 100 if task == "wander" else steps // 4 + 100  # the record's room
     # n-step returns need a Q table: the paper's rule (values only) runs one-step updates at any --n-step
@@ -121,7 +124,7 @@ def make_runner(name, map_name, task, L, steps, args, disc, pair=None):
 def state_tag(args) -> str:
     """Suffix of the navigation parts' file names: "" for 2048 states, "_distN" with N distance bins,
     "_blockedE" with a blocked edge E != 10 cells, "_bearN" with N != 8 bearing sectors, "_move" with the last move, "_nearest" with the nearest flag, "_es" with exploring starts, "_shapeC"
-    with shaping C, "_etatoE" with a step-size schedule, "_epstoE" / "_tautoT" with an epsilon / temperature schedule, "_nN" with N-step returns, "_seedS" / "_pairsP" with other seeds."""
+    with shaping C, "_etatoE" with a step-size schedule, "_epstoE" / "_tautoT" with an epsilon / temperature schedule, "_nN" with N-step returns, "_trainT" with a training time limit, "_seedS" / "_pairsP" with other seeds."""
     tag = (f"_dist{len(args.distance_edges) + 1}" if args.distance_edges else "") + (
         f"_blocked{args.blocked_edge:g}" if args.blocked_edge != 10 else "")
     return (tag + (f"_bear{args.bearings}" if args.bearings != 8 else "") + ("_move" if args.last_move else "") + ("_nearest" if args.nearest else "")
@@ -130,7 +133,7 @@ def state_tag(args) -> str:
             + (f"_etato{args.eta_final:g}" if args.eta_final is not None else "")
             + (f"_epsto{args.epsilon_final:g}" if args.epsilon_final is not None else "")
             + (f"_tauto{args.tau_final:g}" if args.tau_final is not None else "")
-            + (f"_n{args.n_step}" if args.n_step > 1 else "")
+            + (f"_n{args.n_step}" if args.n_step > 1 else "") + (f"_train{args.train_limit}" if args.train_limit is not None else "")
             + (f"_seed{args.first_seed}" if args.first_seed else "") + (f"_pairs{args.pairs_seed}" if args.pairs_seed != 12345 else "")
             + (f"_{args.pairs}pairs" if args.pairs != 100 else ""))
 
@@ -739,6 +742,9 @@ def main(argv=None) -> list[str]:
                         help="frames per learner, random pairs (default 2e6; quick 2e5)")
     parser.add_argument("--wander-limit", type=int, default=10_000, help="time limit of a wander episode")
     parser.add_argument("--nav-limit", type=int, default=1000, help="time limit of a navigation episode")
+    parser.add_argument("--train-limit", type=int, default=None,
+                        help="fig7/random: the navigation episodes' time limit in training only (a truncation, which "
+                             "bootstraps; suffix _trainT; default --nav-limit); the evaluations keep --nav-limit")
     parser.add_argument("--distance-edges", type=lambda v: tuple(float(x) for x in v.split(",") if x), default=(),
                         help="goal-distance bin edges in cells, comma-separated, for fig7/random/reference "
                              "(default none: 2048 states; e.g. 25,50,100,150,200,300,400: 8 bins, 16384 states)")
