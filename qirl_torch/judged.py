@@ -26,8 +26,12 @@ each: inside the complement the relative amplitudes are what earlier updates lef
 demoted from the greedy set can hold most of it; every valid action keeps a positive probability.)
 Adding a constant to every reward, or scaling them, changes no ranking and no target.
 
-The greedy policy is the most probable action (as for every QiRL configuration); at a state
-visited since Q's ranking last changed it is argmax Q.
+The greedy policy is the most probable action (as for every QiRL configuration). It follows argmax Q
+with a lag: when Q's ranking at a state changes, the probability moves a fraction kappa of the way
+per visit, so the new greedy action becomes the most probable only after a few visits (4 at kappa =
+0.2 where the old greedy action held 0.99; tests/test_judged.py). On the grid world's random pairs the
+two read-outs differ in about 4 % of the states after training and reach the goal equally often
+(docs/results-navigation.md).
 
 Tables: ``amplitudes`` complex ``[B, S, A]``, ``q`` real ``[B, S, A]`` (``values`` is not used).
 Backends: this readable code (the oracle) and the native C kernel (``reinforce_judged`` in

@@ -202,3 +202,33 @@ def test_the_no_lag_oracle_of_examples_judged_lag_measures_epsilon_greedy_q():
         want = selection_probabilities(t_o["q"][rows, obs], mdp.action_mask[obs], "epsilon_greedy", hp)
         torch.testing.assert_close(probabilities(t_o["amplitudes"][rows, obs]).double(), want, atol=1e-6, rtol=0)
     torch.testing.assert_close(t_o["q"], t_q["q"])
+
+
+@pytest.mark.parametrize("target", ["set", "action"])
+def test_the_most_probable_action_follows_a_changed_ranking_after_a_few_visits(target):
+    """The lag the module docstring states (kappa 0.2, both targets): after Q's ranking changes, the old
+    greedy action (0.99) stays the most probable through the first three visits (the one that changed
+    the ranking, then two that choose the old action), and the new one leads from the 4th on. The first
+    is checked against the dense rule g' = g + kappa (T - g)."""
+    algo = JudgedQiRL(kappa=0.2, target=target, dtype=torch.complex128)
+    tables = algo.init_tables(torch.ones(2, 4, dtype=torch.bool), 1, torch.float64)
+    hp = Hyperparameters.create(1, eta=0.5, gamma=0.0, epsilon=0.01)
+    s, s2, done = torch.tensor([0]), torch.tensor([1]), torch.tensor([True])
+
+    def visit(action, reward):
+        algo.update(tables, hp, s, torch.tensor([action]), torch.tensor([reward], dtype=torch.float64), s2, done)
+        return probabilities(tables["amplitudes"][0, 0])
+
+    for _ in range(40):  # action 0 greedy and amplified: 0.99 of the row
+        p = visit(0, 1.0)
+    assert p[0] > 0.99 - 1e-3
+    p_before = p[1].item()
+    p = visit(1, 10.0)  # Q(0, 1) = 5 > Q(0, 0) = 1: the ranking changes
+    assert int(tables["q"][0, 0].argmax()) == 1
+    # one step of the dense rule for the chosen action 1, now greedy: T = 1 - eps + eps / 4 (either target)
+    assert p[1].item() == pytest.approx(p_before + 0.2 * (1 - 0.01 + 0.01 / 4 - p_before), abs=1e-9)
+    leaders = []
+    for _ in range(3):  # visits 2-4 choose action 0, the most probable (as a measurement mostly would)
+        leaders.append(int(visit(0, 1.0).argmax()))
+    assert int(p.argmax()) == 0 and leaders == [0, 0, 1]
+    assert int(tables["q"][0, 0].argmax()) == 1
