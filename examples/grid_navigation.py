@@ -162,17 +162,20 @@ def greedy_rollout(world: GridWorld, greedy: torch.Tensor, disc: RangeDiscretize
     Returns ``success``, ``collided`` bool ``[N]``, ``steps`` int64 ``[N]`` (steps until the episode
     ended, ``max_steps`` if it did not), ``open_fraction`` (the share of the robots' steps spent in
     a state whose sectors all read the top range bin: the aliased "open field", one state per
-    bearing sector) and, with ``keep_paths``, ``paths`` (list of ``[T_n, 2]``).
+    bearing sector) and, with ``keep_paths``, ``paths`` (list of ``[T_n, 2]``) and ``states`` (int64
+    ``[N, T]``, the state before each step; after a robot's end, what its discretiser then reads).
     """
     N = learner.shape[0]
     state, obs = world.reset(N, gen, start=start, goal=goal)
     alive = torch.ones(N, dtype=torch.bool)
     success, collided = torch.zeros(N, dtype=torch.bool), torch.zeros(N, dtype=torch.bool)
     steps = torch.full((N,), max_steps, dtype=torch.int64)
-    paths = [state.xy.clone()]
+    paths, states = [state.xy.clone()], []
     open_steps, all_steps = 0, 0
     for t in range(max_steps):
         s = disc(obs)
+        if keep_paths:
+            states.append(s)
         open_steps += int((alive & (s % disc.range_states == disc.range_states - 1)).sum())
         all_steps += int(alive.sum())
         if greedy.is_floating_point():  # a stochastic policy [L, S, A]: sample
@@ -194,6 +197,7 @@ def greedy_rollout(world: GridWorld, greedy: torch.Tensor, disc: RangeDiscretize
     if keep_paths:
         p = torch.stack(paths, 1)  # [N, T, 2]
         out["paths"] = [p[n, : min(int(steps[n]), p.shape[1] - 1) + 1] for n in range(N)]
+        out["states"] = torch.stack(states, 1)  # [N, T]: the state before each step
         # robots still driving at the end: distinct cells of their last 40 positions (2: a 2-cycle)
         out["loop_cells"] = [len({tuple(c) for c in q[-40:].tolist()}) if not (success[n] or collided[n]) else None
                              for n, q in enumerate(out["paths"])]
@@ -480,6 +484,30 @@ def jittered_starts(world: GridWorld, n: int, radius: int, gen: torch.Generator,
     return torch.stack(out)
 
 
+def loop_states(disc: RangeDiscretizer, greedy: torch.Tensor, g: dict, learner: torch.Tensor, last: int = 40) -> dict | None:
+    """What the greedy policy ``greedy`` (int64 ``[L, S]``) does in the last ``last`` steps of the runs of
+    :func:`greedy_rollout` ``g`` (``keep_paths``) that hit the time limit, against the hand-written bug follower
+    (:func:`memory_followers`) in the same states: the shares of those steps with the nearest flag set, in an
+    open-field range state (every sector free), whose learned move is the goal bearing's / the previous move, the
+    same for the bug follower's move, and the share where the two agree. None without the move and the flag."""
+    followers = memory_followers(disc)
+    looping = ~(g["success"] | g["collided"])
+    if "bug follower" not in followers or not bool(looping.any()):
+        return None
+    window = g["states"][looping][:, -last:]  # [N_loop, last]
+    s = window.reshape(-1)
+    a = greedy[learner[looping].repeat_interleave(window.shape[1]), s]
+    bug = followers["bug follower"][0][s]
+    _, bearing = disc.decode(s)
+    move = disc.decode_move(s) - 1
+    share = lambda m: float(m.double().mean())  # noqa: E731
+    return {"steps": int(s.numel()), "nearest_set": share(disc.decode_nearest(s) == 1),
+            "open_field": share(s % disc.range_states == disc.range_states - 1),
+            "learned_is_bearing": share(a == bearing), "learned_is_previous_move": share(a == move),
+            "bug_is_bearing": share(bug == bearing), "bug_is_previous_move": share(bug == move),
+            "learned_is_bug": share(a == bug)}
+
+
 def loop_histogram(loop_cells: list) -> dict:
     """``{"2": n2, "3-4": n, "5-10": n, "11-40": n}``: greedy runs that hit the time limit, by the distinct
     cells of their last 40 positions (:func:`greedy_rollout`'s ``loop_cells``; None entries ended earlier)."""
@@ -540,6 +568,8 @@ def random_pairs(args, written) -> dict:
                  "held_out_collisions": float(g["collided"].double().mean()), "open_fraction": g["open_fraction"],
                  # greedy runs that hit the time limit, by the distinct cells of their last 40 positions (2: a 2-cycle)
                  "time_limit_loops": loop_histogram(g["loop_cells"]),
+                 # the looping runs' last 40 steps, against the bug follower in the same states (None without the memory)
+                 "loop_states": loop_states(disc, runner.greedy_actions(), g, learner),
                  "own_policy_held_out_success": mean_ci(go["success"].reshape(L, P).double().mean(1).numpy()),
                  "own_policy_held_out_collisions": float(go["collided"].double().mean())}
             out.setdefault(map_name, {})[name] = r
@@ -548,6 +578,9 @@ def random_pairs(args, written) -> dict:
                   f"own (sampled) policy {fmt_ci(r['own_policy_held_out_success'], 3)} (collided "
                   f"{r['own_policy_held_out_collisions']:.3f}); time-limit loops by distinct cells {r['time_limit_loops']}  "
                   f"({wall:.0f} s)", flush=True)
+            if r["loop_states"] is not None:
+                print(f"  {map_name:9s} {name:17s} last 40 steps of the looping runs: " + ", ".join(
+                    f"{k} {v:.3f}" for k, v in r["loop_states"].items() if k != "steps"), flush=True)
             if "q" in runner.tables and "amplitudes" in runner.tables:  # judged QiRL: its judge's argmax Q as well
                 gq = greedy_rollout(world, judge_greedy(runner), disc, learner, torch.Generator().manual_seed(0),
                                     args.nav_limit, start=starts.repeat(L, 1), goal=goals.repeat(L, 1))
