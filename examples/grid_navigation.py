@@ -154,6 +154,11 @@ def nav_params(args, **kwargs) -> GridParams:
 
 
 # ------------------------------------------------------------------ greedy rollouts (torch env core)
+def open_field(disc: RangeDiscretizer, s: torch.Tensor) -> torch.Tensor:
+    """bool, per state index in ``s``: every sector reads the top range bin (the aliased "open field")."""
+    return s % disc.range_states == disc.range_states - 1
+
+
 def greedy_rollout(world: GridWorld, greedy: torch.Tensor, disc: RangeDiscretizer, learner: torch.Tensor,
                    gen: torch.Generator, max_steps: int, start=None, goal=None, keep_paths=False) -> dict:
     """Robots ``n`` follow the greedy table ``greedy[learner[n]]`` (int64 ``[L, S]``) from a reset
@@ -176,7 +181,7 @@ def greedy_rollout(world: GridWorld, greedy: torch.Tensor, disc: RangeDiscretize
         s = disc(obs)
         if keep_paths:
             states.append(s)
-        open_steps += int((alive & (s % disc.range_states == disc.range_states - 1)).sum())
+        open_steps += int((alive & open_field(disc, s)).sum())
         all_steps += int(alive.sum())
         if greedy.is_floating_point():  # a stochastic policy [L, S, A]: sample
             action = torch.multinomial(greedy[learner, s], 1, generator=gen).squeeze(1)
@@ -502,7 +507,7 @@ def loop_states(disc: RangeDiscretizer, greedy: torch.Tensor, g: dict, learner: 
     move = disc.decode_move(s) - 1
     share = lambda m: float(m.double().mean())  # noqa: E731
     return {"steps": int(s.numel()), "nearest_set": share(disc.decode_nearest(s) == 1),
-            "open_field": share(s % disc.range_states == disc.range_states - 1),
+            "open_field": share(open_field(disc, s)),
             "learned_is_bearing": share(a == bearing), "learned_is_previous_move": share(a == move),
             "bug_is_bearing": share(bug == bearing), "bug_is_previous_move": share(bug == move),
             "learned_is_bug": share(a == bug)}
@@ -561,7 +566,7 @@ def random_pairs(args, written) -> dict:
                 x.append(runner.counter)
                 curve.append(g["success"].reshape(L, P).double().mean(1).numpy())
             wall = time.perf_counter() - t0
-            curve = np.stack(curve, 1)  # [L, checks]
+            curve, greedy = np.stack(curve, 1), runner.greedy_actions()  # [L, checks]; the final greedy table
             go = greedy_rollout(world, own_policy(runner), disc, learner, torch.Generator().manual_seed(1),
                                 args.nav_limit, start=starts.repeat(L, 1), goal=goals.repeat(L, 1))
             r = {"wall_s": wall, "frames": x, "curve": curve.tolist(), "held_out_success": mean_ci(curve[:, -1]),
@@ -569,7 +574,7 @@ def random_pairs(args, written) -> dict:
                  # greedy runs that hit the time limit, by the distinct cells of their last 40 positions (2: a 2-cycle)
                  "time_limit_loops": loop_histogram(g["loop_cells"]),
                  # the looping runs' last 40 steps, against the bug follower in the same states (None without the memory)
-                 "loop_states": loop_states(disc, runner.greedy_actions(), g, learner),
+                 "loop_states": loop_states(disc, greedy, g, learner),
                  "own_policy_held_out_success": mean_ci(go["success"].reshape(L, P).double().mean(1).numpy()),
                  "own_policy_held_out_collisions": float(go["collided"].double().mean())}
             out.setdefault(map_name, {})[name] = r
@@ -582,10 +587,11 @@ def random_pairs(args, written) -> dict:
                 print(f"  {map_name:9s} {name:17s} last 40 steps of the looping runs: " + ", ".join(
                     f"{k} {v:.3f}" for k, v in r["loop_states"].items() if k != "steps"), flush=True)
             if "q" in runner.tables and "amplitudes" in runner.tables:  # judged QiRL: its judge's argmax Q as well
-                gq = greedy_rollout(world, judge_greedy(runner), disc, learner, torch.Generator().manual_seed(0),
+                judge = judge_greedy(runner)
+                gq = greedy_rollout(world, judge, disc, learner, torch.Generator().manual_seed(0),
                                     args.nav_limit, start=starts.repeat(L, 1), goal=goals.repeat(L, 1))
                 r["judge_greedy_held_out_success"] = mean_ci(gq["success"].reshape(L, P).double().mean(1).numpy())
-                r["judge_differs"] = float((runner.greedy_actions() != judge_greedy(runner)).double().mean())
+                r["judge_differs"] = float((greedy != judge).double().mean())
                 print(f"  {map_name:9s} {name:17s} argmax Q of its judge on held-out pairs "
                       f"{fmt_ci(r['judge_greedy_held_out_success'], 3)}; the most probable action differs from it in "
                       f"{r['judge_differs']:.3f} of the states", flush=True)
