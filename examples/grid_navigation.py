@@ -135,7 +135,8 @@ def state_tag(args) -> str:
             + (f"_tauto{args.tau_final:g}" if args.tau_final is not None else "")
             + (f"_n{args.n_step}" if args.n_step > 1 else "") + (f"_train{args.train_limit}" if args.train_limit is not None else "")
             + (f"_seed{args.first_seed}" if args.first_seed else "") + (f"_pairs{args.pairs_seed}" if args.pairs_seed != 12345 else "")
-            + (f"_{args.pairs}pairs" if args.pairs != 100 else ""))
+            + (f"_{args.pairs}pairs" if args.pairs != 100 else "")
+            + (f"_init{args.init_policy}_gap{args.init_gap:g}" if getattr(args, "init_policy", None) else ""))
 
 
 def navigation_discretizer(args) -> RangeDiscretizer:
@@ -227,6 +228,24 @@ def judge_greedy(runner) -> torch.Tensor:
     deterministic policy of its judge, beside its own greedy policy (the most probable action)."""
     q = runner.tables["q"]
     return torch.where(runner.algorithm.action_mask, q, -torch.inf).argmax(-1)
+
+
+def seed_tables(runner, policy: torch.Tensor, gap: float, epsilon: float) -> None:
+    """Start every learner of ``runner`` from a hand-written table ``policy`` (int64 ``[1, S]``), in place:
+    Q = 0 on the policy's move and -``gap`` on the others (QLearning, JudgedQiRL), and amplitudes with the
+    epsilon-greedy probabilities of the policy's move (1 - epsilon + epsilon / |A(s)| on it; QiRL). A
+    learner's greedy policy is then the hand-written one; training shows whether its updates keep it."""
+    mask = runner.action_mask
+    if not bool(mask.gather(1, policy[0][:, None]).all()):
+        raise ValueError("the hand-written policy picks a masked action")
+    chosen = torch.zeros_like(mask).scatter_(1, policy[0][:, None], True)  # [S, A]
+    with torch.no_grad():
+        if "q" in runner.tables:
+            runner.tables["q"].copy_(torch.where(chosen, 0.0, -gap).expand_as(runner.tables["q"]))
+        if "amplitudes" in runner.tables:
+            n = mask.sum(1, keepdim=True)
+            p = torch.where(mask, epsilon / n, 0.0) + torch.where(chosen, 1.0 - epsilon, 0.0)
+            runner.tables["amplitudes"].copy_(p.sqrt().to(runner.tables["amplitudes"].dtype).expand_as(runner.tables["amplitudes"]))
 
 
 # ------------------------------------------------------------------ curves
@@ -555,11 +574,18 @@ def random_pairs(args, written) -> dict:
         for name in args.methods:
             t0 = time.perf_counter()
             runner = make_runner(name, map_name, "navigation", L, T, args, disc)
-            hp0, x, curve = runner.hp, [], []
+            hp0, x, curve, initial = runner.hp, [], [], None
+            learner = torch.arange(L).repeat_interleave(P)
+            if args.init_policy:  # start from a hand-written table (--init-policy): does training keep it?
+                seed_tables(runner, hand_written(disc)[args.init_policy.replace("-", " ")], args.init_gap, args.epsilon)
+                g0 = greedy_rollout(world, runner.greedy_actions(), disc, learner, torch.Generator().manual_seed(0),
+                                    args.nav_limit, start=starts.repeat(L, 1), goal=goals.repeat(L, 1))
+                initial = mean_ci(g0["success"].reshape(L, P).double().mean(1).numpy())
+                print(f"  {map_name:9s} {name:17s} started from the {args.init_policy}: greedy success on held-out "
+                      f"pairs {fmt_ci(initial, 3)} before training", flush=True)
             for c in range(checks):  # the part up to checkpoint c runs at its scheduled eta and epsilon
                 runner.set_hyperparameters(part_hyperparameters(hp0, c, checks, args))
                 runner.run(max_steps=T // checks)
-                learner = torch.arange(L).repeat_interleave(P)
                 g = greedy_rollout(world, runner.greedy_actions(), disc, learner, torch.Generator().manual_seed(0),
                                    args.nav_limit, start=starts.repeat(L, 1), goal=goals.repeat(L, 1),
                                    keep_paths=c == checks - 1)
@@ -577,6 +603,10 @@ def random_pairs(args, written) -> dict:
                  "loop_states": loop_states(disc, greedy, g, learner),
                  "own_policy_held_out_success": mean_ci(go["success"].reshape(L, P).double().mean(1).numpy()),
                  "own_policy_held_out_collisions": float(go["collided"].double().mean())}
+            if initial is not None:  # --init-policy: the start, and how much of the hand-written table is kept
+                keep = greedy == hand_written(disc)[args.init_policy.replace("-", " ")]
+                r.update(init_policy=args.init_policy, init_gap=args.init_gap, initial_held_out_success=initial,
+                         kept_init_policy=float(keep.double().mean()))
             out.setdefault(map_name, {})[name] = r
             print(f"  {map_name:9s} {name:17s} greedy success on held-out pairs {fmt_ci(r['held_out_success'], 3)} "
                   f"(collided {r['held_out_collisions']:.3f}; steps in the open-field state {r['open_fraction']:.2f}); "
@@ -690,6 +720,12 @@ def memory_followers(disc: RangeDiscretizer) -> dict:
         nearest = disc.decode_nearest(S) == 1
         out["bug follower"] = torch.where(nearest | (move < 0), keeper, follow)[None]
     return out
+
+
+def hand_written(disc: RangeDiscretizer) -> dict:
+    """The hand-written tables over ``disc``'s states, int64 ``[1, S]`` each: the bearing follower, and
+    the slide keeper and bug follower where ``disc`` has the move (and the nearest flag)."""
+    return {"bearing follower": bearing_follower(disc), **memory_followers(disc)}
 
 
 def reference(args, written) -> dict:
@@ -806,6 +842,11 @@ def main(argv=None) -> list[str]:
     parser.add_argument("--train-starts", choices=["fixed", "free"], default="fixed",
                         help="fig7: training episodes start at the fixed start (default) or at any free cell "
                              "(exploring starts; the goal stays fixed and the evaluations start at the fixed start)")
+    parser.add_argument("--init-policy", choices=["bearing-follower", "slide-keeper", "bug-follower"], default=None,
+                        help="random: start every learner from this hand-written table (Q 0 on its move, -GAP on the "
+                             "others; amplitudes epsilon-greedy on its move) to see whether training keeps it "
+                             "(suffix _initNAME_gapGAP)")
+    parser.add_argument("--init-gap", type=float, default=50.0, help="--init-policy: the Q gap (default 50)")
     parser.add_argument("--checkpoints", type=int, default=None,
                         help="greedy evaluations along training (default 20; quick 5)")
     parser.add_argument("--merge", nargs="+", default=None, metavar="JSON",
@@ -813,6 +854,10 @@ def main(argv=None) -> list[str]:
                              "--figures/--out, named by --merge-name")
     parser.add_argument("--merge-name", default="gridnav_random_pairs_merged.png")
     args = parser.parse_args(argv)
+    needs = {"slide-keeper": ("--last-move",), "bug-follower": ("--last-move", "--nearest")}.get(args.init_policy, ())
+    if any(not getattr(args, flag[2:].replace("-", "_")) for flag in needs) or (args.init_policy and args.bearings != 8
+                                                                                and args.init_policy != "bearing-follower"):
+        parser.error(f"--init-policy {args.init_policy} needs {' and '.join(needs)} and 8 bearing sectors")
     args.figures = args.figures or args.out
     if args.merge:
         os.makedirs(args.figures, exist_ok=True)

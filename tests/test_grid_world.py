@@ -514,3 +514,41 @@ def test_memory_followers_of_the_grid_example_against_a_loop():
             t = -1 if offset > 0 else 1
             bug = first_free(free, m, (0, t, 2 * t, 3 * t, -t, -2 * t, -3 * t, 4))
         assert int(tables["bug follower"][0, s]) == bug, s
+
+
+@pytest.mark.parametrize("method", ["judged-action", "q-epsilon-greedy"])
+def test_seed_tables_of_the_grid_example_start_the_learners_from_a_hand_written_table(method):
+    """examples/grid_navigation.py ``--init-policy``: after seed_tables every learner's greedy policy is the
+    hand-written one, Q is 0 / -gap, the amplitudes are the epsilon-greedy rows, and the kernel accepts the
+    tables (it validates them) and trains from them."""
+    import os
+    import sys
+
+    from qirl_envs import GridNavEnv
+    from qirl_torch.amplitudes import probabilities
+    from qirl_torch.hyperparameters import Hyperparameters
+    from qirl_torch.nav_runner import NavRunner
+
+    sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "examples"))
+    from grid_navigation import algorithm, hand_written, seed_tables
+
+    params = GridParams(task="navigation", max_steps=200, last_move=True, nearest_flag=True)
+    d = RangeDiscretizer(16, edges=(10.0,), bearing_sectors=8, move_column=params.move_column,
+                         nearest_column=params.nearest_column)
+    policy = hand_written(d)["bug follower"]
+    hp = Hyperparameters.create(2, eta=0.1, gamma=0.99, epsilon=0.1, seed=[0, 1])
+    runner = NavRunner(GridNavEnv(2, "sparse", params=params, seed=0), algorithm(method, d.num_states), hp, 50, d)
+    seed_tables(runner, policy, 50.0, 0.1)
+    assert torch.equal(runner.greedy_actions(), policy.expand(2, -1))
+    q = runner.tables["q"]
+    assert set(q.unique().tolist()) == {0.0, -50.0} and torch.equal(q.argmax(-1), policy.expand(2, -1))
+    if "amplitudes" in runner.tables:
+        p = probabilities(runner.tables["amplitudes"]).double()
+        assert torch.allclose(p.sum(-1), torch.ones(2, d.num_states, dtype=torch.float64))
+        assert torch.allclose(p.gather(-1, policy.expand(2, -1)[..., None]), torch.tensor(0.9 + 0.1 / 8, dtype=torch.float64))
+    seeded = q.clone()
+    runner.run(max_steps=300)
+    assert runner.counter == 300 and not torch.equal(q, seeded)  # trained from the seeded tables
+    with pytest.raises(ValueError, match="masked action"):
+        runner.action_mask[0, policy[0, 0]] = False
+        seed_tables(runner, policy, 50.0, 0.1)
