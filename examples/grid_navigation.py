@@ -532,6 +532,31 @@ def loop_states(disc: RangeDiscretizer, greedy: torch.Tensor, g: dict, learner: 
             "learned_is_bug": share(a == bug)}
 
 
+def untrained_rows(tables: dict, start: dict) -> torch.Tensor:
+    """bool ``[L, S]``: the states whose row of the learner's Q table (else its amplitudes, else its values) is
+    still the row it started with, ``start`` (a clone of ``tables`` before training): never updated."""
+    name = next(k for k in ("q", "amplitudes", "values") if k in tables)
+    same = tables[name] == start[name]
+    return same.all(-1) if same.dim() == 3 else same
+
+
+def step_coverage(disc: RangeDiscretizer, greedy: torch.Tensor, g: dict, learner: torch.Tensor,
+                  untrained: torch.Tensor) -> dict:
+    """Over every step of the greedy runs ``g`` (:func:`greedy_rollout` with ``keep_paths``) before their end:
+    the share taken in a state the learner never updated (``untrained`` bool ``[L, S]``), the same over the
+    failed runs' steps only, and the share whose learned move is the bug follower's (None without it)."""
+    T = g["states"].shape[1]
+    alive = torch.arange(T)[None, :] < g["steps"][:, None]  # [N, T]
+    who = learner[:, None].expand(-1, T)
+    cold = untrained[who, g["states"]]
+    failed = ~g["success"][:, None] & alive
+    share = lambda m, w: float(m[w].double().mean()) if bool(w.any()) else None  # noqa: E731
+    out = {"steps_in_untrained_states": share(cold, alive), "failed_steps_in_untrained_states": share(cold, failed)}
+    bug = memory_followers(disc).get("bug follower")
+    out["learned_is_bug_all_steps"] = None if bug is None else share(greedy[who, g["states"]] == bug[0][g["states"]], alive)
+    return out
+
+
 def loop_histogram(loop_cells: list) -> dict:
     """``{"2": n2, "3-4": n, "5-10": n, "11-40": n}``: greedy runs that hit the time limit, by the distinct
     cells of their last 40 positions (:func:`greedy_rollout`'s ``loop_cells``; None entries ended earlier)."""
@@ -583,6 +608,7 @@ def random_pairs(args, written) -> dict:
                 initial = mean_ci(g0["success"].reshape(L, P).double().mean(1).numpy())
                 print(f"  {map_name:9s} {name:17s} started from the {args.init_policy}: greedy success on held-out "
                       f"pairs {fmt_ci(initial, 3)} before training", flush=True)
+            start_tables = {k: v.clone() for k, v in runner.tables.items()}
             for c in range(checks):  # the part up to checkpoint c runs at its scheduled eta and epsilon
                 runner.set_hyperparameters(part_hyperparameters(hp0, c, checks, args))
                 runner.run(max_steps=T // checks)
@@ -601,6 +627,8 @@ def random_pairs(args, written) -> dict:
                  "time_limit_loops": loop_histogram(g["loop_cells"]),
                  # the looping runs' last 40 steps, against the bug follower in the same states (None without the memory)
                  "loop_states": loop_states(disc, greedy, g, learner),
+                 # the greedy runs' steps in states the learner never updated, and agreeing with the bug follower
+                 "coverage": step_coverage(disc, greedy, g, learner, untrained_rows(runner.tables, start_tables)),
                  "own_policy_held_out_success": mean_ci(go["success"].reshape(L, P).double().mean(1).numpy()),
                  "own_policy_held_out_collisions": float(go["collided"].double().mean())}
             if initial is not None:  # --init-policy: the start, and how much of the hand-written table is kept
@@ -613,6 +641,8 @@ def random_pairs(args, written) -> dict:
                   f"own (sampled) policy {fmt_ci(r['own_policy_held_out_success'], 3)} (collided "
                   f"{r['own_policy_held_out_collisions']:.3f}); time-limit loops by distinct cells {r['time_limit_loops']}  "
                   f"({wall:.0f} s)", flush=True)
+            print(f"  {map_name:9s} {name:17s} greedy steps on held-out pairs: " + ", ".join(
+                f"{k} {v:.3f}" for k, v in r["coverage"].items() if v is not None), flush=True)
             if r["loop_states"] is not None:
                 print(f"  {map_name:9s} {name:17s} last 40 steps of the looping runs: " + ", ".join(
                     f"{k} {v:.3f}" for k, v in r["loop_states"].items() if k != "steps"), flush=True)

@@ -552,3 +552,41 @@ def test_seed_tables_of_the_grid_example_start_the_learners_from_a_hand_written_
     with pytest.raises(ValueError, match="masked action"):
         runner.action_mask[0, policy[0, 0]] = False
         seed_tables(runner, policy, 50.0, 0.1)
+
+
+def test_step_coverage_of_the_grid_example_against_a_loop():
+    """examples/grid_navigation.py's step_coverage (the greedy runs' steps in never-updated states, and agreeing
+    with the bug follower) and untrained_rows against plain loops over synthetic runs."""
+    import os
+    import sys
+
+    sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "examples"))
+    from grid_navigation import memory_followers, step_coverage, untrained_rows
+
+    d = RangeDiscretizer(16, edges=(10.0,), bearing_sectors=8, move_column=19, nearest_column=20)
+    gen = torch.Generator().manual_seed(3)
+    L, N, T, S = 3, 7, 11, d.num_states
+    q0 = torch.randn(L, S, 8, generator=gen)
+    q = q0.clone()
+    q[:, ::2, 1] += 1.0  # the even states updated
+    untrained = untrained_rows({"q": q}, {"q": q0})
+    assert torch.equal(untrained, (torch.arange(S) % 2 == 1).expand(L, -1))
+    g = {"states": torch.randint(0, S, (N, T), generator=gen), "steps": torch.randint(1, T + 1, (N,), generator=gen),
+         "success": torch.rand(N, generator=gen) < 0.5}
+    learner = torch.randint(0, L, (N,), generator=gen)
+    greedy = torch.randint(0, 8, (L, S), generator=gen)
+    bug = memory_followers(d)["bug follower"][0]
+    cold, failed_cold, agree, alive, failed = 0, 0, 0, 0, 0
+    for n in range(N):
+        for t in range(int(g["steps"][n])):
+            s, l = int(g["states"][n, t]), int(learner[n])
+            alive += 1
+            cold += bool(untrained[l, s])
+            agree += int(greedy[l, s]) == int(bug[s])
+            if not g["success"][n]:
+                failed += 1
+                failed_cold += bool(untrained[l, s])
+    out = step_coverage(d, greedy, g, learner, untrained)
+    assert out["steps_in_untrained_states"] == pytest.approx(cold / alive)
+    assert out["learned_is_bug_all_steps"] == pytest.approx(agree / alive)
+    assert out["failed_steps_in_untrained_states"] == (pytest.approx(failed_cold / failed) if failed else None)
