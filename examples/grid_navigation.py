@@ -671,7 +671,12 @@ def plot_random_pairs(out: dict, path: str, written) -> None:
             curve = np.asarray(r["curve"])
             m, lo, hi = band(curve)
             axes[k].plot(r["frames"], m, color=COLORS[name], label=LABELS[name])
+            if "initial_held_out_success" in r:  # --init-policy: the hand-written start, before training
+                axes[k].plot([0, r["frames"][0]], [r["initial_held_out_success"][0], m[0]], ls=":", marker="o",
+                             markevery=[0], color=COLORS[name])
             axes[k].fill_between(r["frames"], lo, hi, color=COLORS[name], alpha=0.2)
+        if any("initial_held_out_success" in r for r in out[map_name].values()):
+            axes[k].plot([], [], ls=":", marker="o", color="grey", label="at frame 0: the hand-written start")
         axes[k].set_title(f"{map_name} map", fontsize=9)
         axes[k].set_xlabel("training frames (env steps per learner)")
         axes[k].set_ylabel("greedy success, held-out pairs")
