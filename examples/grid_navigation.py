@@ -61,6 +61,7 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
 from qirl_envs import GridNavEnv, GridParams, GridWorld, RangeDiscretizer  # noqa: E402
+from qirl_envs.grid_policies import bearing_follower, hand_written_tables, memory_followers  # noqa: E402
 from qirl_envs.render import render_grid  # noqa: E402
 from qirl_torch import Hyperparameters, QLearning, probabilities  # noqa: E402
 from qirl_torch.baselines import selection_probabilities  # noqa: E402
@@ -602,7 +603,7 @@ def random_pairs(args, written) -> dict:
             hp0, x, curve, initial = runner.hp, [], [], None
             learner = torch.arange(L).repeat_interleave(P)
             if args.init_policy:  # start from a hand-written table (--init-policy): does training keep it?
-                seed_tables(runner, hand_written(disc)[args.init_policy.replace("-", " ")], args.init_gap, args.epsilon)
+                seed_tables(runner, hand_written_tables(disc)[args.init_policy.replace("-", " ")], args.init_gap, args.epsilon)
                 g0 = greedy_rollout(world, runner.greedy_actions(), disc, learner, torch.Generator().manual_seed(0),
                                     args.nav_limit, start=starts.repeat(L, 1), goal=goals.repeat(L, 1))
                 initial = mean_ci(g0["success"].reshape(L, P).double().mean(1).numpy())
@@ -632,7 +633,7 @@ def random_pairs(args, written) -> dict:
                  "own_policy_held_out_success": mean_ci(go["success"].reshape(L, P).double().mean(1).numpy()),
                  "own_policy_held_out_collisions": float(go["collided"].double().mean())}
             if initial is not None:  # --init-policy: the start, and how much of the hand-written table is kept
-                keep = greedy == hand_written(disc)[args.init_policy.replace("-", " ")]
+                keep = greedy == hand_written_tables(disc)[args.init_policy.replace("-", " ")]
                 r.update(init_policy=args.init_policy, init_gap=args.init_gap, initial_held_out_success=initial,
                          kept_init_policy=float(keep.double().mean()))
             out.setdefault(map_name, {})[name] = r
@@ -700,67 +701,6 @@ def merge_random_pairs(files: list[str], path: str) -> list[str]:
     written = []
     plot_random_pairs(out, path, written)
     return written
-
-
-def bearing_follower(disc: RangeDiscretizer, order=(0, -1, 1, -2, 2, -3, 3, 4)) -> torch.Tensor:
-    """A hand-written policy over the learners' own states, int64 ``[1, S]``: move towards the goal's
-    bearing sector if that sector reads free, else to the first free sector in ``order`` (offsets
-    from the bearing sector; clockwise first), else the bearing sector. Not learned: it shows what
-    a memoryless policy over this discretisation can reach."""
-    bins, bearing = disc.decode(torch.arange(disc.num_states))
-    free = bins == disc.num_bins - 1  # [S, 8]
-    bearing = bearing * 8 // disc.bearing_sectors  # the compass move of the bearing sector (8 moves)
-    return _free_first(free, bearing, order)[None]
-
-
-def _free_first(free: torch.Tensor, base: torch.Tensor, order) -> torch.Tensor:
-    """Per state, the first move ``(base + o) % 8`` over ``o`` in ``order`` whose sector reads free
-    (``free`` bool ``[S, 8]``; ``order`` ints, or int64 ``[S]`` tensors per state), else ``base``."""
-    action = base.clone()
-    for o in reversed(order):
-        k = (base + o) % 8
-        action = torch.where(free.gather(1, k[:, None]).squeeze(1), k, action)
-    return action
-
-
-def memory_followers(disc: RangeDiscretizer) -> dict:
-    """Hand-written policies that read the previous move (``--last-move``) and the nearest flag
-    (``--nearest``), int64 ``[1, S]`` each, over the learners' own states (8 bearing sectors):
-
-    * ``slide keeper`` (needs the move): the bearing sector's move if it reads free; else the
-      previous move if it reads free and points within 90 degrees of the bearing (keep sliding
-      along the obstacle); else the first free sector next to the bearing (clockwise first).
-    * ``bug follower`` (needs both): the slide keeper while the robot is nearer the goal than ever
-      before (the flag set); else follow the obstacle: the previous move if free, else the free
-      move nearest to it, turning towards the goal's side first (a Bug algorithm's wall following
-      with its leave condition).
-    Not learned: they show what memoryless tables over these states can reach."""
-    out = {}
-    if disc.move_column is None or disc.bearing_sectors != 8:
-        return out
-    S = torch.arange(disc.num_states)
-    bins, bearing = disc.decode(S)
-    move = disc.decode_move(S) - 1  # -1: none (after a reset)
-    free = bins == disc.num_bins - 1
-    free_at = lambda k: free.gather(1, (k % 8)[:, None]).squeeze(1)  # noqa: E731
-    m = move.clamp_min(0)
-    offset = ((m - bearing + 4) % 8) - 4  # the previous move, in sectors from the bearing
-    slide = (move >= 0) & free_at(m) & (offset.abs() <= 2)
-    keeper = torch.where(free_at(bearing), bearing,
-                         torch.where(slide, m, _free_first(free, bearing, (-1, 1, -2, 2, -3, 3, 4))))
-    out["slide keeper"] = keeper[None]
-    if disc.nearest_column is not None:
-        turn = torch.where(offset > 0, -1, 1)  # towards the goal's side of the previous move
-        follow = _free_first(free, m, [0 * turn, turn, 2 * turn, 3 * turn, -turn, -2 * turn, -3 * turn, 4 + 0 * turn])
-        nearest = disc.decode_nearest(S) == 1
-        out["bug follower"] = torch.where(nearest | (move < 0), keeper, follow)[None]
-    return out
-
-
-def hand_written(disc: RangeDiscretizer) -> dict:
-    """The hand-written tables over ``disc``'s states, int64 ``[1, S]`` each: the bearing follower, and
-    the slide keeper and bug follower where ``disc`` has the move (and the nearest flag)."""
-    return {"bearing follower": bearing_follower(disc), **memory_followers(disc)}
 
 
 def reference(args, written) -> dict:

@@ -474,14 +474,10 @@ def test_discretizer_move_bins_against_a_loop():
         d(torch.zeros(2, 19))
 
 
-def test_memory_followers_of_the_grid_example_against_a_loop():
-    """examples/grid_navigation.py's hand-written tables (slide keeper, bug follower) against a plain
+def test_memory_followers_against_a_loop():
+    """qirl_envs.grid_policies' hand-written tables (slide keeper, bug follower) against a plain
     per-state loop of their rules, on a random sample of the 36 864 states."""
-    import os
-    import sys
-
-    sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "examples"))
-    from grid_navigation import memory_followers
+    from qirl_envs.grid_policies import memory_followers
 
     d = RangeDiscretizer(16, edges=(10.0,), bearing_sectors=8, move_column=19, nearest_column=20)
     tables = memory_followers(d)
@@ -530,12 +526,14 @@ def test_seed_tables_of_the_grid_example_start_the_learners_from_a_hand_written_
     from qirl_torch.nav_runner import NavRunner
 
     sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "examples"))
-    from grid_navigation import algorithm, hand_written, seed_tables
+    from grid_navigation import algorithm, seed_tables
+
+    from qirl_envs.grid_policies import hand_written_tables
 
     params = GridParams(task="navigation", max_steps=200, last_move=True, nearest_flag=True)
     d = RangeDiscretizer(16, edges=(10.0,), bearing_sectors=8, move_column=params.move_column,
                          nearest_column=params.nearest_column)
-    policy = hand_written(d)["bug follower"]
+    policy = hand_written_tables(d)["bug follower"]
     hp = Hyperparameters.create(2, eta=0.1, gamma=0.99, epsilon=0.1, seed=[0, 1])
     runner = NavRunner(GridNavEnv(2, "sparse", params=params, seed=0), algorithm(method, d.num_states), hp, 50, d)
     seed_tables(runner, policy, 50.0, 0.1)
@@ -561,7 +559,9 @@ def test_step_coverage_of_the_grid_example_against_a_loop():
     import sys
 
     sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "examples"))
-    from grid_navigation import memory_followers, step_coverage, untrained_rows
+    from grid_navigation import step_coverage, untrained_rows
+
+    from qirl_envs.grid_policies import memory_followers
 
     d = RangeDiscretizer(16, edges=(10.0,), bearing_sectors=8, move_column=19, nearest_column=20)
     gen = torch.Generator().manual_seed(3)
