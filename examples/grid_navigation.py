@@ -833,6 +833,8 @@ def main(argv=None) -> list[str]:
     if any(not getattr(args, flag[2:].replace("-", "_")) for flag in needs) or (args.init_policy and args.bearings != 8
                                                                                 and args.init_policy != "bearing-follower"):
         parser.error(f"--init-policy {args.init_policy} needs {' and '.join(needs)} and 8 bearing sectors")
+    if not (args.init_gap >= 0 and args.init_gap < float("inf")):
+        parser.error(f"--init-gap must be finite and >= 0, got {args.init_gap}")
     args.figures = args.figures or args.out
     if args.merge:
         os.makedirs(args.figures, exist_ok=True)
