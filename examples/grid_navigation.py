@@ -137,7 +137,7 @@ def state_tag(args) -> str:
             + (f"_n{args.n_step}" if args.n_step > 1 else "") + (f"_train{args.train_limit}" if args.train_limit is not None else "")
             + (f"_seed{args.first_seed}" if args.first_seed else "") + (f"_pairs{args.pairs_seed}" if args.pairs_seed != 12345 else "")
             + (f"_{args.pairs}pairs" if args.pairs != 100 else "")
-            + (f"_init{args.init_policy}_gap{args.init_gap:g}" if getattr(args, "init_policy", None) else ""))
+            + (f"_init{args.init_policy}_gap{args.init_gap:g}" if args.init_policy else ""))
 
 
 def navigation_discretizer(args) -> RangeDiscretizer:
@@ -509,20 +509,21 @@ def jittered_starts(world: GridWorld, n: int, radius: int, gen: torch.Generator,
     return torch.stack(out)
 
 
-def loop_states(disc: RangeDiscretizer, greedy: torch.Tensor, g: dict, learner: torch.Tensor, last: int = 40) -> dict | None:
+def loop_states(disc: RangeDiscretizer, greedy: torch.Tensor, g: dict, learner: torch.Tensor, bug: torch.Tensor | None,
+                last: int = 40) -> dict | None:
     """What the greedy policy ``greedy`` (int64 ``[L, S]``) does in the last ``last`` steps of the runs of
     :func:`greedy_rollout` ``g`` (``keep_paths``) that hit the time limit, against the hand-written bug follower
-    (:func:`memory_followers`) in the same states: the shares of those steps with the nearest flag set, in an
-    open-field range state (every sector free), whose learned move is the goal bearing's / the previous move, the
-    same for the bug follower's move, and the share where the two agree. None without the move and the flag."""
-    followers = memory_followers(disc)
+    ``bug`` (int64 ``[S]``, :func:`memory_followers`) in the same states: the shares of those steps with the nearest
+    flag set, in an open-field range state (every sector free), whose learned move is the goal bearing's / the
+    previous move, the same for the bug follower's move, and the share where the two agree. None without the bug
+    follower (the move and the flag)."""
     looping = ~(g["success"] | g["collided"])
-    if "bug follower" not in followers or not bool(looping.any()):
+    if bug is None or not bool(looping.any()):
         return None
     window = g["states"][looping][:, -last:]  # [N_loop, last]
     s = window.reshape(-1)
     a = greedy[learner[looping].repeat_interleave(window.shape[1]), s]
-    bug = followers["bug follower"][0][s]
+    bug = bug[s]
     _, bearing = disc.decode(s)
     move = disc.decode_move(s) - 1
     share = lambda m: float(m.double().mean())  # noqa: E731
@@ -541,11 +542,12 @@ def untrained_rows(tables: dict, start: dict) -> torch.Tensor:
     return same.all(-1) if same.dim() == 3 else same
 
 
-def step_coverage(disc: RangeDiscretizer, greedy: torch.Tensor, g: dict, learner: torch.Tensor,
-                  untrained: torch.Tensor) -> dict:
+def step_coverage(greedy: torch.Tensor, g: dict, learner: torch.Tensor, untrained: torch.Tensor,
+                  bug: torch.Tensor | None) -> dict:
     """Over every step of the greedy runs ``g`` (:func:`greedy_rollout` with ``keep_paths``) before their end:
     the share taken in a state the learner never updated (``untrained`` bool ``[L, S]``), the same over the
-    failed runs' steps only, and the share whose learned move is the bug follower's (None without it)."""
+    failed runs' steps only, and the share whose learned move is the bug follower's (``bug`` int64 ``[S]``;
+    None without it)."""
     T = g["states"].shape[1]
     alive = torch.arange(T)[None, :] < g["steps"][:, None]  # [N, T]
     who = learner[:, None].expand(-1, T)
@@ -553,8 +555,7 @@ def step_coverage(disc: RangeDiscretizer, greedy: torch.Tensor, g: dict, learner
     failed = ~g["success"][:, None] & alive
     share = lambda m, w: float(m[w].double().mean()) if bool(w.any()) else None  # noqa: E731
     out = {"steps_in_untrained_states": share(cold, alive), "failed_steps_in_untrained_states": share(cold, failed)}
-    bug = memory_followers(disc).get("bug follower")
-    out["learned_is_bug_all_steps"] = None if bug is None else share(greedy[who, g["states"]] == bug[0][g["states"]], alive)
+    out["learned_is_bug_all_steps"] = None if bug is None else share(greedy[who, g["states"]] == bug[g["states"]], alive)
     return out
 
 
@@ -590,7 +591,9 @@ def random_pairs(args, written) -> dict:
     L, T, checks, P = args.seeds, args.random_steps, max(args.checkpoints // 2, 1), args.pairs
     print(f"Random starts and goals: {L} seeds x {T:.0e} steps per method and map, {disc.num_states} states; greedy "
           f"success on {P} held-out start-goal pairs per map")
-    out = {}
+    out, tables = {}, hand_written_tables(disc)
+    bug = tables["bug follower"][0] if "bug follower" in tables else None  # [S], for the loop and coverage records
+    init_table = tables[args.init_policy.replace("-", " ")] if args.init_policy else None  # [1, S]
     for map_name in args.maps:
         params = nav_params(args)
         world = GridWorld(map_name, params)
@@ -602,8 +605,8 @@ def random_pairs(args, written) -> dict:
             runner = make_runner(name, map_name, "navigation", L, T, args, disc)
             hp0, x, curve, initial = runner.hp, [], [], None
             learner = torch.arange(L).repeat_interleave(P)
-            if args.init_policy:  # start from a hand-written table (--init-policy): does training keep it?
-                seed_tables(runner, hand_written_tables(disc)[args.init_policy.replace("-", " ")], args.init_gap, args.epsilon)
+            if init_table is not None:  # start from a hand-written table (--init-policy): does training keep it?
+                seed_tables(runner, init_table, args.init_gap, args.epsilon)
                 g0 = greedy_rollout(world, runner.greedy_actions(), disc, learner, torch.Generator().manual_seed(0),
                                     args.nav_limit, start=starts.repeat(L, 1), goal=goals.repeat(L, 1))
                 initial = mean_ci(g0["success"].reshape(L, P).double().mean(1).numpy())
@@ -627,13 +630,13 @@ def random_pairs(args, written) -> dict:
                  # greedy runs that hit the time limit, by the distinct cells of their last 40 positions (2: a 2-cycle)
                  "time_limit_loops": loop_histogram(g["loop_cells"]),
                  # the looping runs' last 40 steps, against the bug follower in the same states (None without the memory)
-                 "loop_states": loop_states(disc, greedy, g, learner),
+                 "loop_states": loop_states(disc, greedy, g, learner, bug),
                  # the greedy runs' steps in states the learner never updated, and agreeing with the bug follower
-                 "coverage": step_coverage(disc, greedy, g, learner, untrained_rows(runner.tables, start_tables)),
+                 "coverage": step_coverage(greedy, g, learner, untrained_rows(runner.tables, start_tables), bug),
                  "own_policy_held_out_success": mean_ci(go["success"].reshape(L, P).double().mean(1).numpy()),
                  "own_policy_held_out_collisions": float(go["collided"].double().mean())}
             if initial is not None:  # --init-policy: the start, and how much of the hand-written table is kept
-                keep = greedy == hand_written_tables(disc)[args.init_policy.replace("-", " ")]
+                keep = greedy == init_table
                 r.update(init_policy=args.init_policy, init_gap=args.init_gap, initial_held_out_success=initial,
                          kept_init_policy=float(keep.double().mean()))
             out.setdefault(map_name, {})[name] = r

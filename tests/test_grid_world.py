@@ -586,7 +586,7 @@ def test_step_coverage_of_the_grid_example_against_a_loop():
             if not g["success"][n]:
                 failed += 1
                 failed_cold += bool(untrained[l, s])
-    out = step_coverage(d, greedy, g, learner, untrained)
+    out = step_coverage(greedy, g, learner, untrained, bug)
     assert out["steps_in_untrained_states"] == pytest.approx(cold / alive)
     assert out["learned_is_bug_all_steps"] == pytest.approx(agree / alive)
     assert out["failed_steps_in_untrained_states"] == (pytest.approx(failed_cold / failed) if failed else None)
