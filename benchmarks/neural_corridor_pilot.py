@@ -17,7 +17,9 @@ clip 0.5); dqn (TorchRL's ``DQNLoss``, double DQN, soft target update tau 0.05, 
 search setting and loop of examples/neural_cartpole.py, one update of 128 replayed transitions per 8
 frames, epsilon 1 -> 0.05 over the first half, orthogonal init with output gain 1). Greedy success of
 32 evaluation robots (env seed 10 000 + seed), first episode; and the success of the sampled policy
-(measurement for the amplitude actors), the same robots.
+(measurement for the amplitude actors), the same robots. ``--tau`` sets dqn's target-update rate (its
+search knob); with ``--eval-every`` each row also counts how the training episodes ended (goal,
+collision, time-out) between checkpoints.
 
     OMP_NUM_THREADS=1 python benchmarks/neural_corridor_pilot.py --seeds 0,1 --out outputs/corridor_pilot.jsonl
 """
@@ -128,15 +130,17 @@ def train_dqn(env, qnet, frames: int, s: dict, callback) -> None:
 
 def run(method: str, seed: int, frames: int, task: str = "corridor", reward_scale: float = 1.0,
         entropy: float | None = None, eval_every: int = 0, kappa_max: float | None = None,
-        lr: float | None = None, noise: float = 1.0) -> dict:
+        lr: float | None = None, noise: float = 1.0, tau: float | None = None) -> dict:
     """One training run and its evaluation. ``reward_scale`` multiplies the training rewards
     (TorchRL's ``RewardScaling``; the evaluation envs are unscaled), ``entropy`` overrides the
     entropy coefficient of every method but dqn (qirl: ``AmplificationLoss(entropy_coef=)``),
     ``kappa_max`` qirl's largest amplification step (default 0.95), ``lr`` the learning rate of any
-    method (default: SETTINGS), ``noise`` the corridor's sensor noise factor (training and evaluation).
+    method (default: SETTINGS), ``noise`` the corridor's sensor noise factor (training and evaluation),
+    ``tau`` dqn's soft target-update rate (default 0.05).
     ``eval_every`` > 0: also the greedy success of the same 32
     evaluation robots each time the frames pass a multiple of it (the learning curve, ``curve``:
-    ``[frames, success, collision]`` rows). A greedy evaluation draws no random numbers and uses
+    ``[frames, success, collision]`` rows; ``train_ends``: ``[frames, goals, collisions, time-outs]``
+    of the training episodes that ended since the previous checkpoint). A greedy evaluation draws no random numbers and uses
     its own env, so the training run is the same with or without it."""
     import neural_comparison as nc
     import qirl_torch.neural as qn
@@ -144,6 +148,8 @@ def run(method: str, seed: int, frames: int, task: str = "corridor", reward_scal
     from torchrl.modules import ProbabilisticActor
     from torchrl.objectives import ClipPPOLoss
 
+    if tau is not None and (method != "dqn" or not 0.0 < tau <= 1.0):
+        raise ValueError(f"tau applies to dqn only and must be in (0, 1], got tau {tau} for method {method!r}")
     torch.manual_seed(seed)
     env = make_task(task + "-train" if task.endswith("-es") else task, 16, seed, noise)
     if reward_scale != 1.0:
@@ -158,6 +164,8 @@ def run(method: str, seed: int, frames: int, task: str = "corridor", reward_scal
         s["kappa_max"] = kappa_max
     if lr is not None:
         s["lr"] = lr
+    if tau is not None:
+        s["tau"] = tau
     if method == "dqn":
         actor = q_value_actor(env)
     elif method in ("ppo", "ppo-ortho"):
@@ -172,11 +180,18 @@ def run(method: str, seed: int, frames: int, task: str = "corridor", reward_scal
     from tensordict.nn import InteractionType
 
     curve, eval_s = [], 0.0
+    train_ends, ends = [], torch.zeros(3, dtype=torch.int64)  # the training episodes' ends: goal, collision, time-out
 
     def checkpoint(step, batch, losses):  # batches are all of batch.numel() frames
-        nonlocal eval_s
+        nonlocal eval_s, ends
         frames_done = (step + 1) * batch.numel()
+        nxt = batch.get("next")
+        term, trunc = nxt.get("terminated").reshape(-1), nxt.get("truncated").reshape(-1)
+        r = nxt.get("reward").reshape(-1)
+        ends += torch.stack([(term & (r > 0)).sum(), (term & (r < 0)).sum(), (trunc & ~term).sum()])
         if eval_every > 0 and frames_done // eval_every > (frames_done - batch.numel()) // eval_every:
+            train_ends.append([frames_done, *ends.tolist()])
+            ends = torch.zeros(3, dtype=torch.int64)
             t = time.time()
             ev = qn.evaluate_policy(make_task(task, 32, 10_000 + seed, noise), actor)
             curve.append([frames_done, float(ev["success"].float().mean()), float(ev["collision"].float().mean())])
@@ -206,7 +221,7 @@ def run(method: str, seed: int, frames: int, task: str = "corridor", reward_scal
             "success": float(ev["success"].float().mean()), "collision": float(ev["collision"].float().mean()),
             "sampled_success": float(ev_s["success"].float().mean()),
             "sampled_collision": float(ev_s["collision"].float().mean()),
-            **({"curve": curve, "eval_s": eval_s} if eval_every > 0 else {})}
+            **({"curve": curve, "eval_s": eval_s, "train_ends": train_ends} if eval_every > 0 else {})}
 
 
 def main(argv=None) -> None:
@@ -223,6 +238,7 @@ def main(argv=None) -> None:
     p.add_argument("--lr", type=float, default=None, help="learning rate of every method (default: SETTINGS)")
     p.add_argument("--noise", type=float, default=1.0,
                    help="sensor-noise factor of the corridor tasks, training and evaluation (default 1; 0 noiseless)")
+    p.add_argument("--tau", type=float, default=None, help="dqn's soft target-update rate (default 0.05)")
     p.add_argument("--eval-every", type=int, default=0,
                    help="greedy evaluation every this many frames, the learning curve (default 0: only at the end)")
     a = p.parse_args(argv)
@@ -230,7 +246,7 @@ def main(argv=None) -> None:
     os.makedirs(os.path.dirname(a.out) or ".", exist_ok=True)
     for seed in [int(x) for x in a.seeds.split(",")]:
         for m in a.methods.split(","):
-            res = run(m, seed, a.frames, a.task, a.reward_scale, a.entropy, a.eval_every, a.kappa_max, a.lr, a.noise)
+            res = run(m, seed, a.frames, a.task, a.reward_scale, a.entropy, a.eval_every, a.kappa_max, a.lr, a.noise, a.tau)
             with open(a.out, "a") as f:
                 f.write(json.dumps(res) + "\n")
             print(json.dumps(res), flush=True)
