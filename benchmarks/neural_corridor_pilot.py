@@ -98,10 +98,28 @@ def q_value_actor(env) -> torch.nn.Module:
     return QValueActor(net, in_keys=["observation"], spec=env.action_spec_unbatched)
 
 
+def n_step_batch(batch, n: int, gamma: float):
+    """n-step returns on a collector batch ``[robots, T]``: TorchRL's ``MultiStep`` sums up to ``n``
+    discounted rewards (stopping at an episode's end and at the batch's end), moves ``("next",
+    "observation")`` to the window's last step and sets ``steps_to_next_obs`` (``DQNLoss`` discounts
+    its bootstrap by gamma ** steps_to_next_obs). ``MultiStep`` leaves the ``("next", done)`` flags
+    of the first step, so a window that ends in a terminal step would still bootstrap from it; the
+    flags of the window's last step are gathered here. Returns a new tensordict."""
+    from torchrl.data.postprocs import MultiStep
+
+    out = MultiStep(gamma=gamma, n_steps=n)(batch)
+    last = torch.arange(batch.shape[-1]).expand(batch.shape) + out["steps_to_next_obs"].reshape(batch.shape) - 1
+    for key in ("done", "terminated", "truncated"):
+        flag = batch.get(("next", key))
+        out.set(("next", key), flag.gather(1, last.reshape(flag.shape[:2] + (1,) * (flag.dim() - 2)).expand_as(flag)))
+    return out
+
+
 def train_dqn(env, qnet, frames: int, s: dict, callback) -> None:
     """examples/neural_cartpole.py's DQN loop on a robot env: 128-frame collector batches, 16
     updates of 128 replayed transitions each (50 000-transition buffer, learning from 1000),
-    gradient clip 10; ``callback(step, batch, None)`` after every batch."""
+    gradient clip 10; ``callback(step, batch, None)`` after every batch. ``s["n_step"]`` > 1: n-step
+    returns (:func:`n_step_batch`). The callback sees the batch before that rewrite."""
     from tensordict.nn import TensorDictSequential
     from torchrl.collectors import Collector
     from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
@@ -119,24 +137,28 @@ def train_dqn(env, qnet, frames: int, s: dict, callback) -> None:
     fpb = 128
     collector = Collector(env, TensorDictSequential(qnet, explore), frames_per_batch=fpb,
                           total_frames=frames // fpb * fpb, auto_register_policy_transforms=False)
+    n_step = s.get("n_step", 1)
     for i, batch in enumerate(collector):
+        callback_batch = batch
+        if n_step > 1:
+            batch = n_step_batch(batch, n_step, 0.99)
         rb.extend(batch.reshape(-1))
         explore.step(batch.numel())
         if len(rb) >= 1000:
             dqn_updates(loss, opt, target, rb, 16)
-        callback(i, batch, None)
+        callback(i, callback_batch, None)
     collector.shutdown()
 
 
 def run(method: str, seed: int, frames: int, task: str = "corridor", reward_scale: float = 1.0,
         entropy: float | None = None, eval_every: int = 0, kappa_max: float | None = None,
-        lr: float | None = None, noise: float = 1.0, tau: float | None = None) -> dict:
+        lr: float | None = None, noise: float = 1.0, tau: float | None = None, n_step: int = 1) -> dict:
     """One training run and its evaluation. ``reward_scale`` multiplies the training rewards
     (TorchRL's ``RewardScaling``; the evaluation envs are unscaled), ``entropy`` overrides the
     entropy coefficient of every method but dqn (qirl: ``AmplificationLoss(entropy_coef=)``),
     ``kappa_max`` qirl's largest amplification step (default 0.95), ``lr`` the learning rate of any
     method (default: SETTINGS), ``noise`` the corridor's sensor noise factor (training and evaluation),
-    ``tau`` dqn's soft target-update rate (default 0.05).
+    ``tau`` dqn's soft target-update rate (default 0.05), ``n_step`` dqn's return length (default 1).
     ``eval_every`` > 0: also the greedy success of the same 32
     evaluation robots each time the frames pass a multiple of it (the learning curve, ``curve``:
     ``[frames, success, collision]`` rows; ``train_ends``: ``[frames, goals, collisions, time-outs]``
@@ -150,6 +172,9 @@ def run(method: str, seed: int, frames: int, task: str = "corridor", reward_scal
 
     if tau is not None and (method != "dqn" or not 0.0 < tau <= 1.0):
         raise ValueError(f"tau applies to dqn only and must be in (0, 1], got tau {tau} for method {method!r}")
+    if n_step != 1 and (method != "dqn" or not 1 <= n_step <= 8):
+        raise ValueError(f"n_step applies to dqn only and must be in 1..8 (its batches hold 8 steps per robot), "
+                         f"got n_step {n_step} for method {method!r}")
     torch.manual_seed(seed)
     env = make_task(task + "-train" if task.endswith("-es") else task, 16, seed, noise)
     if reward_scale != 1.0:
@@ -166,6 +191,8 @@ def run(method: str, seed: int, frames: int, task: str = "corridor", reward_scal
         s["lr"] = lr
     if tau is not None:
         s["tau"] = tau
+    if n_step != 1:
+        s["n_step"] = n_step
     if method == "dqn":
         actor = q_value_actor(env)
     elif method in ("ppo", "ppo-ortho"):
@@ -239,6 +266,7 @@ def main(argv=None) -> None:
     p.add_argument("--noise", type=float, default=1.0,
                    help="sensor-noise factor of the corridor tasks, training and evaluation (default 1; 0 noiseless)")
     p.add_argument("--tau", type=float, default=None, help="dqn's soft target-update rate (default 0.05)")
+    p.add_argument("--n-step", type=int, default=1, help="dqn's n-step return length, 1-8 (default 1)")
     p.add_argument("--eval-every", type=int, default=0,
                    help="greedy evaluation every this many frames, the learning curve (default 0: only at the end)")
     a = p.parse_args(argv)
@@ -246,7 +274,7 @@ def main(argv=None) -> None:
     os.makedirs(os.path.dirname(a.out) or ".", exist_ok=True)
     for seed in [int(x) for x in a.seeds.split(",")]:
         for m in a.methods.split(","):
-            res = run(m, seed, a.frames, a.task, a.reward_scale, a.entropy, a.eval_every, a.kappa_max, a.lr, a.noise, a.tau)
+            res = run(m, seed, a.frames, a.task, a.reward_scale, a.entropy, a.eval_every, a.kappa_max, a.lr, a.noise, a.tau, a.n_step)
             with open(a.out, "a") as f:
                 f.write(json.dumps(res) + "\n")
             print(json.dumps(res), flush=True)
