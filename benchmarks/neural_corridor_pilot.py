@@ -18,7 +18,7 @@ search setting and loop of examples/neural_cartpole.py, one update of 128 replay
 frames, epsilon 1 -> 0.05 over the first half, orthogonal init with output gain 1). Greedy success of
 32 evaluation robots (env seed 10 000 + seed), first episode; and the success of the sampled policy
 (measurement for the amplitude actors), the same robots. ``--tau`` sets dqn's target-update rate (its
-search knob); with ``--eval-every`` each row also counts how the training episodes ended (goal,
+search knob), ``--n-step`` its n-step returns (``n_step_batch``); with ``--eval-every`` each row also counts how the training episodes ended (goal,
 collision, time-out) between checkpoints.
 
     OMP_NUM_THREADS=1 python benchmarks/neural_corridor_pilot.py --seeds 0,1 --out outputs/corridor_pilot.jsonl
