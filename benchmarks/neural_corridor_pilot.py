@@ -130,7 +130,8 @@ def train_dqn(env, qnet, frames: int, s: dict, callback) -> None:
 
     explore = EGreedyModule(env.action_spec_unbatched, eps_init=1.0, eps_end=0.05, annealing_num_steps=frames // 2)
     loss = DQNLoss(qnet, action_space=env.action_spec_unbatched, delay_value=True, double_dqn=True)
-    loss.make_value_estimator(gamma=0.99)
+    gamma = 0.99
+    loss.make_value_estimator(gamma=gamma)
     target = SoftUpdate(loss, tau=s["tau"])
     opt = torch.optim.Adam(loss.parameters(), lr=s["lr"])
     rb = TensorDictReplayBuffer(storage=LazyTensorStorage(50_000), batch_size=128)
@@ -141,7 +142,7 @@ def train_dqn(env, qnet, frames: int, s: dict, callback) -> None:
     for i, batch in enumerate(collector):
         callback_batch = batch
         if n_step > 1:
-            batch = n_step_batch(batch, n_step, 0.99)
+            batch = n_step_batch(batch, n_step, gamma)
         rb.extend(batch.reshape(-1))
         explore.step(batch.numel())
         if len(rb) >= 1000:
@@ -169,6 +170,8 @@ def run(method: str, seed: int, frames: int, task: str = "corridor", reward_scal
     from tensordict.nn import TensorDictModule
     from torchrl.modules import ProbabilisticActor
     from torchrl.objectives import ClipPPOLoss
+
+    from qirl_torch.env_runner import reward_is_positive
 
     if tau is not None and (method != "dqn" or not 0.0 < tau <= 1.0):
         raise ValueError(f"tau applies to dqn only and must be in (0, 1], got tau {tau} for method {method!r}")
@@ -212,11 +215,14 @@ def run(method: str, seed: int, frames: int, task: str = "corridor", reward_scal
     def checkpoint(step, batch, losses):  # batches are all of batch.numel() frames
         nonlocal eval_s, ends
         frames_done = (step + 1) * batch.numel()
+        if eval_every <= 0:
+            return
         nxt = batch.get("next")
         term, trunc = nxt.get("terminated").reshape(-1), nxt.get("truncated").reshape(-1)
         r = nxt.get("reward").reshape(-1)
-        ends += torch.stack([(term & (r > 0)).sum(), (term & (r < 0)).sum(), (trunc & ~term).sum()])
-        if eval_every > 0 and frames_done // eval_every > (frames_done - batch.numel()) // eval_every:
+        goal = reward_is_positive(nxt, r, term)  # the project's success rule; a negative terminal reward: collision
+        ends += torch.stack([goal.sum(), (term & (r < 0)).sum(), (trunc & ~term).sum()])
+        if frames_done // eval_every > (frames_done - batch.numel()) // eval_every:
             train_ends.append([frames_done, *ends.tolist()])
             ends = torch.zeros(3, dtype=torch.int64)
             t = time.time()
