@@ -214,9 +214,9 @@ def run(method: str, seed: int, frames: int, task: str = "corridor", reward_scal
 
     def checkpoint(step, batch, losses):  # batches are all of batch.numel() frames
         nonlocal eval_s, ends
-        frames_done = (step + 1) * batch.numel()
         if eval_every <= 0:
             return
+        frames_done = (step + 1) * batch.numel()
         nxt = batch.get("next")
         term, trunc = nxt.get("terminated").reshape(-1), nxt.get("truncated").reshape(-1)
         r = nxt.get("reward").reshape(-1)
