@@ -41,6 +41,16 @@ def load(paths: list[str]) -> dict:
     return {key: [rows[s] for s in sorted(rows)] for key, rows in sorted(groups.items())}
 
 
+def select(groups: dict, tasks: str | None = None, methods: str | None = None,
+           setting: str | None = None) -> dict:
+    """The groups of ``load`` whose task and method are in the comma lists ``tasks`` and ``methods``
+    and whose setting text contains ``setting`` (each None: no filter)."""
+    def keep(task, method, text):
+        return ((tasks is None or task in tasks.split(",")) and (methods is None or method in methods.split(","))
+                and (setting is None or setting in text))
+    return {key: rows for key, rows in groups.items() if keep(key[0], key[2], key[3])}
+
+
 def first_at(curve: list, target: float) -> int | None:
     """Frames of the first checkpoint whose greedy success is >= ``target`` (None: never)."""
     return next((frames for frames, success, _ in curve if success >= target), None)
@@ -125,11 +135,14 @@ def main(argv=None) -> None:
     p.add_argument("files", nargs="+", help="JSON-lines files of neural_corridor_pilot.py")
     p.add_argument("--target", type=float, default=0.9, help="greedy success target (default 0.9)")
     p.add_argument("--tasks", default=None, help="comma list: only these tasks (default: all in the files)")
+    p.add_argument("--methods", default=None, help="comma list: only these methods (default: all in the files)")
+    p.add_argument("--setting", default=None,
+                   help="only the settings whose text contains this, e.g. 'entropy 0.03' (default: all)")
     p.add_argument("--plot", default=None, help="PNG of the learning curves (runs with --eval-every only)")
     a = p.parse_args(argv)
-    groups = load(a.files)
-    if a.tasks:
-        groups = {key: rows for key, rows in groups.items() if key[0] in a.tasks.split(",")}
+    groups = select(load(a.files), a.tasks, a.methods, a.setting)
+    if not groups:
+        raise SystemExit(f"no rows in {a.files} match --tasks {a.tasks} --methods {a.methods} --setting {a.setting}")
     print(table(groups, a.target))
     if a.plot:
         plot(groups, a.plot, a.target)
