@@ -45,10 +45,11 @@ def select(groups: dict, tasks: str | None = None, methods: str | None = None,
            setting: str | None = None) -> dict:
     """The groups of ``load`` whose task and method are in the comma lists ``tasks`` and ``methods``
     and whose setting text contains ``setting`` (each None: no filter)."""
-    def keep(task, method, text):
-        return ((tasks is None or task in tasks.split(",")) and (methods is None or method in methods.split(","))
-                and (setting is None or setting in text))
-    return {key: rows for key, rows in groups.items() if keep(key[0], key[2], key[3])}
+    task_set = None if tasks is None else set(tasks.split(","))
+    method_set = None if methods is None else set(methods.split(","))
+    return {(task, frames, method, text): rows for (task, frames, method, text), rows in groups.items()
+            if (task_set is None or task in task_set) and (method_set is None or method in method_set)
+            and (setting is None or setting in text)}
 
 
 def first_at(curve: list, target: float) -> int | None:
