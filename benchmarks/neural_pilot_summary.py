@@ -42,14 +42,16 @@ def load(paths: list[str]) -> dict:
 
 
 def select(groups: dict, tasks: str | None = None, methods: str | None = None,
-           setting: str | None = None) -> dict:
+           setting: str | list[str] | None = None) -> dict:
     """The groups of ``load`` whose task and method are in the comma lists ``tasks`` and ``methods``
-    and whose setting text contains ``setting`` (each None: no filter)."""
+    and whose setting text contains ``setting`` (a list: any one of its substrings; each None: no filter).
+    Settings are matched by substring, not split on commas, because their text has commas."""
     task_set = None if tasks is None else set(tasks.split(","))
     method_set = None if methods is None else set(methods.split(","))
+    wanted = [setting] if isinstance(setting, str) else setting
     return {(task, frames, method, text): rows for (task, frames, method, text), rows in groups.items()
             if (task_set is None or task in task_set) and (method_set is None or method in method_set)
-            and (setting is None or setting in text)}
+            and (wanted is None or any(w in text for w in wanted))}
 
 
 def first_at(curve: list, target: float) -> int | None:
@@ -137,8 +139,9 @@ def main(argv=None) -> None:
     p.add_argument("--target", type=float, default=0.9, help="greedy success target (default 0.9)")
     p.add_argument("--tasks", default=None, help="comma list: only these tasks (default: all in the files)")
     p.add_argument("--methods", default=None, help="comma list: only these methods (default: all in the files)")
-    p.add_argument("--setting", default=None,
-                   help="only the settings whose text contains this, e.g. 'entropy 0.03' (default: all)")
+    p.add_argument("--setting", default=None, action="append",
+                   help="only the settings whose text contains this, e.g. 'entropy 0.03'; repeat it to keep "
+                        "the settings that contain any of them (default: all)")
     p.add_argument("--plot", default=None, help="PNG of the learning curves (runs with --eval-every only)")
     a = p.parse_args(argv)
     groups = select(load(a.files), a.tasks, a.methods, a.setting)

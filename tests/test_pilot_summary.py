@@ -48,6 +48,9 @@ def test_select_filters_by_task_method_and_setting(results):
     assert [k[3] for k in summary.select(groups, methods="qirl", setting="noise x4")] == [
         "lr 0.01, reward x0.01, noise x4"]
     assert summary.select(groups, tasks="grid") == {}
+    either = summary.select(groups, setting=["entropy 0.03", "noise x4"])  # repeated --setting: any of them
+    assert sorted(k[3] for k in either) == ["entropy 0.03, lr 0.001, reward x0.01", "lr 0.01, reward x0.01, noise x4"]
+    assert summary.select(groups, setting=[]) == {}
 
 
 def test_curve_statistics_match_hand_computation(results):
@@ -68,3 +71,9 @@ def test_curve_statistics_match_hand_computation(results):
 def test_main_refuses_a_filter_that_matches_nothing(results):
     with pytest.raises(SystemExit, match="no rows"):
         summary.main([results, "--methods", "dqn"])
+
+
+def test_main_keeps_every_setting_named_by_a_repeated_filter(results, capsys):
+    summary.main([results, "--setting", "entropy 0.03", "--setting", "noise x4"])
+    rows = [s for s in capsys.readouterr().out.splitlines() if s.startswith("| corridor")]
+    assert len(rows) == 2 and "entropy 0.03" in rows[0] and "noise x4" in rows[1]
