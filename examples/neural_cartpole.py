@@ -232,19 +232,25 @@ def load(path: str) -> list[dict]:
 
 
 def best_settings(rows: list[dict], quick: bool = False) -> dict:
-    """Per method, the search setting with the highest mean final return over the search seeds."""
+    """Per method, the search setting with the highest mean final return over the search seeds.
+
+    Exact ties (several settings at the 500 cap, as at 3e5 frames) go to the higher mean greedy curve
+    over the seeds (the faster learner), then to the earlier setting in the grid.
+    """
     best = {}
     seeds = SEARCH_SEEDS[:1] if quick else SEARCH_SEEDS
     for m in METHODS:
         scores = []
         grid = GRID[m][:1] if quick else GRID[m]
-        for s in grid:
-            vals = [r["final_return"] for r in rows if r["stage"] == "search" and r["method"] == m
+        for order, s in enumerate(grid):
+            runs = [r for r in rows if r["stage"] == "search" and r["method"] == m
                     and r["setting"] == s and r["seed"] in seeds]
-            if len(vals) == len(seeds):
-                scores.append((float(np.mean(vals)), s))
+            if len(runs) == len(seeds):
+                final = float(np.mean([r["final_return"] for r in runs]))
+                area = float(np.mean([c["eval_return"] for r in runs for c in r["curve"]]))
+                scores.append((final, area, -order, s))
         if len(scores) == len(grid):
-            best[m] = max(scores, key=lambda x: x[0])[1]
+            best[m] = max(scores, key=lambda x: x[:3])[3]
     return best
 
 

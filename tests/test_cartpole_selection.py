@@ -1,0 +1,70 @@
+"""examples/neural_cartpole.py's search selection: mean final return, then the curve on exact ties, then grid order."""
+
+import importlib.util
+import os
+
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+@pytest.fixture(scope="module")
+def study():
+    spec = importlib.util.spec_from_file_location("neural_cartpole", os.path.join(ROOT, "examples", "neural_cartpole.py"))
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def search_rows(study, finals, curves):
+    """One search row per (setting, seed) of every method; finals/curves map (method, grid index) to per-seed values."""
+    rows = []
+    for m in study.METHODS:
+        for i, s in enumerate(study.GRID[m]):
+            for j, seed in enumerate(study.SEARCH_SEEDS):
+                final = finals.get((m, i), (100.0,) * len(study.SEARCH_SEEDS))[j]
+                curve = curves.get((m, i), (50.0,) * len(study.SEARCH_SEEDS))[j]
+                rows.append({"stage": "search", "method": m, "setting": s, "seed": seed, "final_return": final,
+                             "curve": [{"frames": 10240, "eval_return": curve}, {"frames": 20480, "eval_return": final}]})
+    return rows
+
+
+def oracle(study, rows, m):
+    """A plain loop over the grid: the best (final, curve mean) pair, the earlier setting kept on equal pairs."""
+    best, best_key = None, None
+    for s in study.GRID[m]:
+        runs = [r for r in rows if r["method"] == m and r["setting"] == s]
+        final = sum(r["final_return"] for r in runs) / len(runs)
+        points = [c["eval_return"] for r in runs for c in r["curve"]]
+        key = (final, sum(points) / len(points))
+        if best_key is None or key > best_key:
+            best, best_key = s, key
+    return best
+
+
+def test_highest_final_return_wins(study):
+    rows = search_rows(study, {("qirl", 2): (400.0, 420.0)}, {("qirl", 0): (499.0, 499.0)})
+    assert study.best_settings(rows)["qirl"] == study.GRID["qirl"][2] == oracle(study, rows, "qirl")
+
+
+def test_exact_tie_at_the_cap_goes_to_the_faster_curve(study):
+    capped = (500.0, 500.0)
+    rows = search_rows(study, {("ppo", 0): capped, ("ppo", 1): capped, ("ppo", 3): capped},
+                       {("ppo", 0): (200.0, 300.0), ("ppo", 1): (260.0, 250.0), ("ppo", 3): (400.0, 410.0)})
+    assert study.best_settings(rows)["ppo"] == study.GRID["ppo"][3] == oracle(study, rows, "ppo")
+
+
+def test_tie_on_both_keeps_the_grid_order(study):
+    rows = search_rows(study, {("dqn", 1): (500.0, 500.0), ("dqn", 2): (500.0, 500.0)}, {})
+    assert study.best_settings(rows)["dqn"] == study.GRID["dqn"][1] == oracle(study, rows, "dqn")
+
+
+def test_incomplete_search_chooses_nothing(study):
+    rows = [r for r in search_rows(study, {}, {}) if not (r["method"] == "amp-ppo" and r["seed"] == study.SEARCH_SEEDS[-1])]
+    assert "amp-ppo" not in study.best_settings(rows) and "qirl" in study.best_settings(rows)
+
+
+def test_committed_1e5_search_keeps_its_documented_choices(study):
+    rows = study.load(os.path.join(ROOT, "docs", "results", "neural_study_cartpole.jsonl"))
+    assert study.best_settings(rows) == {"qirl": {"lr": 0.002, "k": 2.0}, "amp-ppo": {"lr": 0.0005, "ent": 0.01},
+                                         "ppo": {"lr": 0.0005, "ent": 0.0}, "dqn": {"lr": 0.0005, "tau": 0.05}}
