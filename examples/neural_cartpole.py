@@ -231,27 +231,42 @@ def load(path: str) -> list[dict]:
         return [json.loads(line) for line in f if line.strip()]
 
 
+def search_scores(rows: list[dict], quick: bool = False) -> dict:
+    """Per method with a complete search: [(mean final return, mean greedy curve, setting)] in grid order."""
+    seeds = SEARCH_SEEDS[:1] if quick else SEARCH_SEEDS
+    out = {}
+    for m in METHODS:
+        scores = []
+        for s in GRID[m][:1] if quick else GRID[m]:
+            runs = [r for r in rows if r["stage"] == "search" and r["method"] == m
+                    and r["setting"] == s and r["seed"] in seeds]
+            if len(runs) == len(seeds):
+                scores.append((float(np.mean([r["final_return"] for r in runs])),
+                               float(np.mean([c["eval_return"] for r in runs for c in r["curve"]])), s))
+        if len(scores) == (1 if quick else len(GRID[m])):
+            out[m] = scores
+    return out
+
+
 def best_settings(rows: list[dict], quick: bool = False) -> dict:
     """Per method, the search setting with the highest mean final return over the search seeds.
 
     Exact ties (several settings at the 500 cap, as at 3e5 frames) go to the higher mean greedy curve
     over the seeds (the faster learner), then to the earlier setting in the grid.
     """
-    best = {}
-    seeds = SEARCH_SEEDS[:1] if quick else SEARCH_SEEDS
-    for m in METHODS:
-        scores = []
-        grid = GRID[m][:1] if quick else GRID[m]
-        for order, s in enumerate(grid):
-            runs = [r for r in rows if r["stage"] == "search" and r["method"] == m
-                    and r["setting"] == s and r["seed"] in seeds]
-            if len(runs) == len(seeds):
-                final = float(np.mean([r["final_return"] for r in runs]))
-                area = float(np.mean([c["eval_return"] for r in runs for c in r["curve"]]))
-                scores.append((final, area, -order, s))
-        if len(scores) == len(grid):
-            best[m] = max(scores, key=lambda x: x[:3])[3]
-    return best
+    return {m: max(enumerate(scores), key=lambda x: (x[1][0], x[1][1], -x[0]))[1][2]
+            for m, scores in search_scores(rows, quick).items()}
+
+
+def selection(rows: list[dict]) -> str:
+    """The search's choice per method with the two keys of the rule, for the report."""
+    lines = []
+    for m, scores in search_scores(rows).items():
+        final, area, s = next(x for x in scores if x[2] == best_settings(rows)[m])
+        ties = sum(x[0] == final for x in scores) - 1
+        lines.append(f"* {m}: {_setting(s)} (mean final return {final:.1f}, mean greedy curve {area:.1f}"
+                     + (f"; {ties} other setting(s) tied on the final return)" if ties else ")"))
+    return "\n".join(lines)
 
 
 def jobs(stage: str, rows: list[dict], methods, quick: bool = False) -> list[tuple]:
@@ -326,6 +341,8 @@ def report(rows: list[dict], out_dir: str, figures: str) -> list[str]:
     for stage in ("search", "final", "robust"):
         if any(r["stage"] == stage for r in rows):
             parts.append(f"### {stage}\n\n{table(rows, stage)}\n")
+            if stage == "search" and search_scores(rows):
+                parts.append(f"Chosen (highest mean final return, ties to the higher mean greedy curve):\n\n{selection(rows)}\n")
     md = os.path.join(out_dir, "tables.md")
     with open(md, "w") as f:
         f.write("\n".join(parts))

@@ -68,3 +68,12 @@ def test_committed_1e5_search_keeps_its_documented_choices(study):
     rows = study.load(os.path.join(ROOT, "docs", "results", "neural_study_cartpole.jsonl"))
     assert study.best_settings(rows) == {"qirl": {"lr": 0.002, "k": 2.0}, "amp-ppo": {"lr": 0.0005, "ent": 0.01},
                                          "ppo": {"lr": 0.0005, "ent": 0.0}, "dqn": {"lr": 0.0005, "tau": 0.05}}
+
+
+def test_report_names_each_choice_with_its_keys(study):
+    capped = (500.0, 500.0)
+    rows = search_rows(study, {("qirl", 1): capped, ("qirl", 3): capped}, {("qirl", 3): (450.0, 470.0)})
+    lines = study.selection(rows).splitlines()
+    assert len(lines) == len(study.METHODS)
+    assert lines[0] == ("* qirl: lr 0.002, k 2 (mean final return 500.0, mean greedy curve 480.0; "
+                        "1 other setting(s) tied on the final return)")
