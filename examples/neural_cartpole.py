@@ -248,21 +248,25 @@ def search_scores(rows: list[dict], quick: bool = False) -> dict:
     return out
 
 
+def _choice(scores: list[tuple]) -> tuple:
+    """The rule on one method's scores: highest mean final return, then mean greedy curve, then grid order."""
+    return max(enumerate(scores), key=lambda x: (x[1][0], x[1][1], -x[0]))[1]
+
+
 def best_settings(rows: list[dict], quick: bool = False) -> dict:
     """Per method, the search setting with the highest mean final return over the search seeds.
 
     Exact ties (several settings at the 500 cap, as at 3e5 frames) go to the higher mean greedy curve
     over the seeds (the faster learner), then to the earlier setting in the grid.
     """
-    return {m: max(enumerate(scores), key=lambda x: (x[1][0], x[1][1], -x[0]))[1][2]
-            for m, scores in search_scores(rows, quick).items()}
+    return {m: _choice(scores)[2] for m, scores in search_scores(rows, quick).items()}
 
 
 def selection(rows: list[dict]) -> str:
-    """The search's choice per method with the two keys of the rule, for the report."""
+    """The search's choice per method with the two keys of the rule, for the report ("" before a complete search)."""
     lines = []
     for m, scores in search_scores(rows).items():
-        final, area, s = next(x for x in scores if x[2] == best_settings(rows)[m])
+        final, area, s = _choice(scores)
         ties = sum(x[0] == final for x in scores) - 1
         lines.append(f"* {m}: {_setting(s)} (mean final return {final:.1f}, mean greedy curve {area:.1f}"
                      + (f"; {ties} other setting(s) tied on the final return)" if ties else ")"))
@@ -341,8 +345,9 @@ def report(rows: list[dict], out_dir: str, figures: str) -> list[str]:
     for stage in ("search", "final", "robust"):
         if any(r["stage"] == stage for r in rows):
             parts.append(f"### {stage}\n\n{table(rows, stage)}\n")
-            if stage == "search" and search_scores(rows):
-                parts.append(f"Chosen (highest mean final return, ties to the higher mean greedy curve):\n\n{selection(rows)}\n")
+            chosen = selection(rows) if stage == "search" else ""
+            if chosen:
+                parts.append(f"Chosen (highest mean final return, ties to the higher mean greedy curve):\n\n{chosen}\n")
     md = os.path.join(out_dir, "tables.md")
     with open(md, "w") as f:
         f.write("\n".join(parts))
