@@ -24,6 +24,8 @@ stage can be split over processes with ``--shard i/n`` and resumed)::
     python examples/neural_cartpole.py search --shard 0/2    # and --shard 1/2 beside it
     python examples/neural_cartpole.py final  --shard 0/2    # best setting of each, 10 fresh seeds
     python examples/neural_cartpole.py robust --shard 0/2    # lr x0.3 / x3 of the best
+    python examples/neural_cartpole.py probe --methods ppo --setting '{"lr": 0.002, "ent": 0.0}' --lr-scales 0.3
+                                                             # a grid setting the search did not choose
     python examples/neural_cartpole.py report                # tables.md + cartpole_curves.png
     python examples/neural_cartpole.py --quick               # all stages at 4096 frames, 1 seed: a smoke run
 
@@ -273,16 +275,29 @@ def selection(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def jobs(stage: str, rows: list[dict], methods, quick: bool = False) -> list[tuple]:
+def jobs(stage: str, rows: list[dict], methods, quick: bool = False, robust_seeds: int = len(ROBUST_SEEDS),
+         lr_scales: tuple = (0.3, 3.0), setting: dict | None = None) -> list[tuple]:
+    """(method, setting, seed, lr scale) of every run of ``stage``.
+
+    search: every grid setting on the search seeds; final: the search's choice on the final seeds; robust: the
+    choice at ``lr_scales`` on the first ``robust_seeds`` final seeds; probe: ``setting`` (a grid setting not
+    chosen by the search) at ``lr_scales`` on those seeds, for a question the other stages raise.
+    """
     search_seeds, final_seeds = (SEARCH_SEEDS[:1], FINAL_SEEDS[:1]) if quick else (SEARCH_SEEDS, FINAL_SEEDS)
     if stage == "search":
         return [(m, s, seed, 1.0) for m in methods for s in (GRID[m][:1] if quick else GRID[m]) for seed in search_seeds]
+    seeds = final_seeds if stage == "final" or quick else FINAL_SEEDS[:robust_seeds]
+    if stage == "probe":
+        bad = [m for m in methods if setting not in GRID[m]]
+        if setting is None or bad:
+            raise SystemExit(f"the probe stage needs --setting, a setting of the grid of each method; {setting!r} "
+                             f"is not in the grid of {bad or list(methods)}")
+        return [(m, setting, seed, sc) for m in methods for sc in lr_scales for seed in seeds]
     best = best_settings(rows, quick)
     missing = [m for m in methods if m not in best]
     if missing:
         raise SystemExit(f"the search is not complete for {missing}: run the 'search' stage first")
-    scales = (1.0,) if stage == "final" else (0.3, 3.0)
-    seeds = final_seeds if stage == "final" or quick else ROBUST_SEEDS
+    scales = (1.0,) if stage == "final" else lr_scales
     return [(m, best[m], seed, sc) for m in methods for sc in scales for seed in seeds]
 
 
@@ -342,9 +357,10 @@ def curves(rows, path: str) -> None:
 def report(rows: list[dict], out_dir: str, figures: str) -> list[str]:
     """Write ``out_dir/tables.md`` and ``figures/cartpole_curves.png``; return the paths."""
     parts = []
-    for stage in ("search", "final", "robust"):
+    for stage in ("search", "final", "robust", "probe"):
         if any(r["stage"] == stage for r in rows):
-            parts.append(f"### {stage}\n\n{table(rows, stage)}\n")
+            title = "probe (grid settings the search did not choose)" if stage == "probe" else stage
+            parts.append(f"### {title}\n\n{table(rows, stage)}\n")
             chosen = selection(rows) if stage == "search" else ""
             if chosen:
                 parts.append(f"Chosen (highest mean final return, ties to the higher mean greedy curve):\n\n{chosen}\n")
@@ -364,19 +380,24 @@ def report(rows: list[dict], out_dir: str, figures: str) -> list[str]:
 def main(argv=None) -> list[str]:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("stages", nargs="*", default=["search", "final", "robust", "report"],
-                   help="stages to run, in order: search, final, robust, report (default: all four)")
+                   help="stages to run, in order: search, final, robust, probe, report (default: all but probe)")
     p.add_argument("--out", default="outputs/neural_cartpole",
                    help="folder of runs.jsonl (appended, resumed) and tables.md (default outputs/neural_cartpole)")
     p.add_argument("--figures", default=None, help="folder for cartpole_curves.png (default: --out)")
     p.add_argument("--methods", default=",".join(METHODS), help=f"comma list of {', '.join(METHODS)} (default: all)")
     p.add_argument("--shard", default="0/1", help="i/n: run every n-th job of a stage starting at i (default 0/1)")
     p.add_argument("--frames", type=int, default=None, help=f"frames per run (default {FRAMES}; --quick 4096)")
+    p.add_argument("--robust-seeds", type=int, default=len(ROBUST_SEEDS),
+                   help=f"robust and probe stages (and the report): the first N final seeds (default {len(ROBUST_SEEDS)})")
+    p.add_argument("--lr-scales", default="0.3,3", help="robust and probe stages: learning-rate factors (default 0.3,3)")
+    p.add_argument("--setting", default=None,
+                   help='probe stage: a grid setting as JSON, e.g. \'{"lr": 0.002, "ent": 0.01}\'')
     p.add_argument("--quick", action="store_true",
                    help="smoke run: 4096 frames, the first setting of each grid, one search and one final seed")
     a = p.parse_args(argv)
     for st in a.stages:
-        if st not in ("search", "final", "robust", "report"):
-            p.error(f"unknown stage {st!r}; valid: search, final, robust, report")
+        if st not in ("search", "final", "robust", "probe", "report"):
+            p.error(f"unknown stage {st!r}; valid: search, final, robust, probe, report")
     methods = [m for m in a.methods.split(",") if m]
     for m in methods:
         if m not in METHODS:
@@ -386,7 +407,19 @@ def main(argv=None) -> list[str]:
         assert 0 <= i < n
     except (ValueError, AssertionError):
         p.error(f"--shard must be i/n with 0 <= i < n, got {a.shard!r}")
+    if not 1 <= a.robust_seeds <= len(FINAL_SEEDS):
+        p.error(f"--robust-seeds must be in 1..{len(FINAL_SEEDS)}, got {a.robust_seeds}")
+    try:
+        lr_scales = tuple(float(x) for x in a.lr_scales.split(","))
+        assert lr_scales and all(x > 0 and np.isfinite(x) for x in lr_scales)
+    except (ValueError, AssertionError):
+        p.error(f"--lr-scales must be a comma list of positive numbers, got {a.lr_scales!r}")
+    try:
+        setting = None if a.setting is None else json.loads(a.setting)
+    except json.JSONDecodeError as e:
+        p.error(f"--setting must be JSON, got {a.setting!r} ({e})")
     frames = a.frames or (4096 if a.quick else FRAMES)
+    robust_seeds = FINAL_SEEDS[:a.robust_seeds]
     torch.set_num_threads(1)
     os.makedirs(a.out, exist_ok=True)
     path = os.path.join(a.out, "runs.jsonl")
@@ -396,14 +429,15 @@ def main(argv=None) -> list[str]:
         if stage == "report":
             seeds = SEARCH_SEEDS[:1] if a.quick else SEARCH_SEEDS
             used = [r for r in rows if (r["stage"] != "search" or r["seed"] in seeds)
-                    and (r["stage"] != "robust" or a.quick or r["seed"] in ROBUST_SEEDS)]
+                    and (r["stage"] not in ("robust", "probe") or a.quick or r["seed"] in robust_seeds)]
             if len(used) < len(rows):
                 print(f"({len(rows) - len(used)} run(s) on search seeds outside {seeds} or robust seeds outside "
-                      f"{ROBUST_SEEDS} left out)")
+                      f"{robust_seeds} left out)")
             written += report(used, a.out, a.figures or a.out)
             continue
         done = {_key(r["method"], r["setting"], r["seed"], r["lr_scale"], r["stage"]) for r in rows}
-        todo = [j for j in jobs(stage, rows, methods, a.quick) if _key(*j, stage) not in done][i::n]
+        todo = [j for j in jobs(stage, rows, methods, a.quick, a.robust_seeds, lr_scales, setting)
+                if _key(*j, stage) not in done][i::n]
         print(f"{stage}: {len(todo)} runs to do (shard {a.shard})", flush=True)
         for method, setting, seed, scale in todo:
             res = run(method, setting, seed, frames, scale)

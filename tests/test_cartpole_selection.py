@@ -77,3 +77,35 @@ def test_report_names_each_choice_with_its_keys(study):
     assert len(lines) == len(study.METHODS)
     assert lines[0] == ("* qirl: lr 0.002, k 2 (mean final return 500.0, mean greedy curve 480.0; "
                         "1 other setting(s) tied on the final return)")
+
+
+def test_robust_jobs_run_the_choice_on_the_first_n_final_seeds(study):
+    rows = search_rows(study, {("ppo", 2): (480.0, 490.0)}, {})
+    got = study.jobs("robust", rows, ["ppo"], robust_seeds=7, lr_scales=(0.3,))
+    expected = []
+    for seed in study.FINAL_SEEDS[:7]:                    # a plain loop: the choice, x0.3, seeds in order
+        expected.append(("ppo", study.GRID["ppo"][2], seed, 0.3))
+    assert got == expected
+    assert [j[2] for j in study.jobs("robust", rows, ["ppo"])] == list(study.ROBUST_SEEDS) * 2  # defaults: x0.3 and x3
+
+
+def test_probe_jobs_run_a_grid_setting_the_search_did_not_choose(study):
+    setting = study.GRID["amp-ppo"][3]
+    got = study.jobs("probe", [], ["amp-ppo"], robust_seeds=5, lr_scales=(0.3,), setting=setting)
+    assert got == [("amp-ppo", setting, seed, 0.3) for seed in study.FINAL_SEEDS[:5]]
+    with pytest.raises(SystemExit, match=r"'lr': 0.003.*not in the grid of \['ppo'\]"):
+        study.jobs("probe", [], ["ppo"], setting={"lr": 0.003, "ent": 0.0})
+    with pytest.raises(SystemExit, match="needs --setting"):
+        study.jobs("probe", [], ["ppo"])
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["probe", "--setting", "{lr: 1}"], "--setting must be JSON"),
+    (["robust", "--robust-seeds", "11"], "--robust-seeds must be in 1..10, got 11"),
+    (["robust", "--lr-scales", "0.3,-1"], "--lr-scales must be a comma list of positive numbers"),
+])
+def test_bad_arguments_are_refused_before_any_run(study, argv, message, capsys, tmp_path):
+    with pytest.raises(SystemExit):
+        study.main(argv + ["--out", str(tmp_path)])
+    assert message in capsys.readouterr().err
+    assert not (tmp_path / "runs.jsonl").exists()
