@@ -404,16 +404,20 @@ def main(argv=None) -> list[str]:
             p.error(f"unknown method {m!r}; valid: {', '.join(METHODS)}")
     try:
         i, n = (int(x) for x in a.shard.split("/"))
-        assert 0 <= i < n
-    except (ValueError, AssertionError):
+    except ValueError:
+        i, n = -1, 0
+    if not 0 <= i < n:
         p.error(f"--shard must be i/n with 0 <= i < n, got {a.shard!r}")
     if not 1 <= a.robust_seeds <= len(FINAL_SEEDS):
         p.error(f"--robust-seeds must be in 1..{len(FINAL_SEEDS)}, got {a.robust_seeds}")
     try:
         lr_scales = tuple(float(x) for x in a.lr_scales.split(","))
-        assert lr_scales and all(x > 0 and np.isfinite(x) for x in lr_scales)
-    except (ValueError, AssertionError):
+    except ValueError:
+        lr_scales = ()
+    if not lr_scales or not all(x > 0 and np.isfinite(x) for x in lr_scales):
         p.error(f"--lr-scales must be a comma list of positive numbers, got {a.lr_scales!r}")
+    if a.setting is not None and "probe" not in a.stages:
+        p.error("--setting is read by the probe stage only; add 'probe' to the stages or leave --setting out")
     try:
         setting = None if a.setting is None else json.loads(a.setting)
     except json.JSONDecodeError as e:

@@ -103,6 +103,9 @@ def test_probe_jobs_run_a_grid_setting_the_search_did_not_choose(study):
     (["probe", "--setting", "{lr: 1}"], "--setting must be JSON"),
     (["robust", "--robust-seeds", "11"], "--robust-seeds must be in 1..10, got 11"),
     (["robust", "--lr-scales", "0.3,-1"], "--lr-scales must be a comma list of positive numbers"),
+    (["robust", "--lr-scales", "0.3,x"], "--lr-scales must be a comma list of positive numbers"),
+    (["robust", "--setting", '{"lr": 0.002, "ent": 0.0}'], "--setting is read by the probe stage only"),
+    (["search", "--shard", "2/2"], "--shard must be i/n with 0 <= i < n, got '2/2'"),
 ])
 def test_bad_arguments_are_refused_before_any_run(study, argv, message, capsys, tmp_path):
     with pytest.raises(SystemExit):
