@@ -419,7 +419,7 @@ def main(argv=None) -> list[str]:
     if a.setting is not None and "probe" not in a.stages:
         p.error("--setting is read by the probe stage only; add 'probe' to the stages or leave --setting out")
     try:
-        setting = None if a.setting is None else json.loads(a.setting)
+        probe_setting = None if a.setting is None else json.loads(a.setting)
     except json.JSONDecodeError as e:
         p.error(f"--setting must be JSON, got {a.setting!r} ({e})")
     frames = a.frames or (4096 if a.quick else FRAMES)
@@ -440,7 +440,7 @@ def main(argv=None) -> list[str]:
             written += report(used, a.out, a.figures or a.out)
             continue
         done = {_key(r["method"], r["setting"], r["seed"], r["lr_scale"], r["stage"]) for r in rows}
-        todo = [j for j in jobs(stage, rows, methods, a.quick, a.robust_seeds, lr_scales, setting)
+        todo = [j for j in jobs(stage, rows, methods, a.quick, a.robust_seeds, lr_scales, probe_setting)
                 if _key(*j, stage) not in done][i::n]
         print(f"{stage}: {len(todo)} runs to do (shard {a.shard})", flush=True)
         for method, setting, seed, scale in todo:

@@ -1,6 +1,7 @@
 """examples/neural_cartpole.py's search selection: mean final return, then the curve on exact ties, then grid order."""
 
 import importlib.util
+import json
 import os
 
 import pytest
@@ -112,3 +113,16 @@ def test_bad_arguments_are_refused_before_any_run(study, argv, message, capsys, 
         study.main(argv + ["--out", str(tmp_path)])
     assert message in capsys.readouterr().err
     assert not (tmp_path / "runs.jsonl").exists()
+
+
+def test_probe_after_another_stage_runs_the_setting_it_was_given(study, monkeypatch, tmp_path):
+    """The stage loop's own variables must not replace --setting for a later probe stage."""
+    def fake_run(method, setting, seed, frames, lr_scale):
+        return {"method": method, "setting": setting, "seed": seed, "frames": frames, "lr_scale": lr_scale,
+                "solved_at_frames": None, "final_return": 100.0, "train_s": 0.0, "curve": []}
+    monkeypatch.setattr(study, "run", fake_run)
+    given = study.GRID["ppo"][0]                            # the search's last run is GRID["ppo"][-1]
+    study.main(["search", "probe", "--methods", "ppo", "--setting", json.dumps(given), "--robust-seeds", "2",
+                "--lr-scales", "0.3", "--out", str(tmp_path)])
+    probes = [r for r in study.load(str(tmp_path / "runs.jsonl")) if r["stage"] == "probe"]
+    assert [(r["setting"], r["seed"], r["lr_scale"]) for r in probes] == [(given, s, 0.3) for s in study.FINAL_SEEDS[:2]]
