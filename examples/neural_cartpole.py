@@ -59,6 +59,8 @@ GRID = {  # fixed before the search: lr x method knob
 }
 METHODS = tuple(GRID)
 SOLVED = 475.0
+RUN_STAGES = ("search", "final", "robust", "probe")  # stages that append runs, in the order of the report's tables
+STAGES = RUN_STAGES + ("report",)
 
 
 def make_env(n: int, seed: int):
@@ -357,7 +359,7 @@ def curves(rows, path: str) -> None:
 def report(rows: list[dict], out_dir: str, figures: str) -> list[str]:
     """Write ``out_dir/tables.md`` and ``figures/cartpole_curves.png``; return the paths."""
     parts = []
-    for stage in ("search", "final", "robust", "probe"):
+    for stage in RUN_STAGES:
         if any(r["stage"] == stage for r in rows):
             title = "probe (grid settings the search did not choose)" if stage == "probe" else stage
             parts.append(f"### {title}\n\n{table(rows, stage)}\n")
@@ -380,7 +382,7 @@ def report(rows: list[dict], out_dir: str, figures: str) -> list[str]:
 def main(argv=None) -> list[str]:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("stages", nargs="*", default=["search", "final", "robust", "report"],
-                   help="stages to run, in order: search, final, robust, probe, report (default: all but probe)")
+                   help=f"stages to run, in order: {', '.join(STAGES)} (default: all but probe)")
     p.add_argument("--out", default="outputs/neural_cartpole",
                    help="folder of runs.jsonl (appended, resumed) and tables.md (default outputs/neural_cartpole)")
     p.add_argument("--figures", default=None, help="folder for cartpole_curves.png (default: --out)")
@@ -396,8 +398,8 @@ def main(argv=None) -> list[str]:
                    help="smoke run: 4096 frames, the first setting of each grid, one search and one final seed")
     a = p.parse_args(argv)
     for st in a.stages:
-        if st not in ("search", "final", "robust", "probe", "report"):
-            p.error(f"unknown stage {st!r}; valid: search, final, robust, probe, report")
+        if st not in STAGES:
+            p.error(f"unknown stage {st!r}; valid: {', '.join(STAGES)}")
     methods = [m for m in a.methods.split(",") if m]
     for m in methods:
         if m not in METHODS:

@@ -107,6 +107,8 @@ def test_probe_jobs_run_a_grid_setting_the_search_did_not_choose(study):
     (["robust", "--lr-scales", "0.3,x"], "--lr-scales must be a comma list of positive numbers"),
     (["robust", "--setting", '{"lr": 0.002, "ent": 0.0}'], "--setting is read by the probe stage only"),
     (["search", "--shard", "2/2"], "--shard must be i/n with 0 <= i < n, got '2/2'"),
+    (["serch"], "unknown stage 'serch'; valid: search, final, robust, probe, report"),
+    (["search", "--methods", "ppo,a2c"], "unknown method 'a2c'"),
 ])
 def test_bad_arguments_are_refused_before_any_run(study, argv, message, capsys, tmp_path):
     with pytest.raises(SystemExit):
