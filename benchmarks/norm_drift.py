@@ -40,7 +40,8 @@ def main():
         with open(args.json, "w") as fh:
             json.dump({"updates": args.updates, "final_error": final, "worst_sampled_error": worst,
                        "seconds": seconds}, fh)
-    assert final < 1e-5, final
+    if not final < 1e-5:  # a plain check, kept under python -O
+        raise SystemExit(f"norm drift {final:.3g} after {args.updates} amplifications exceeds 1e-5")
 
 
 if __name__ == "__main__":
