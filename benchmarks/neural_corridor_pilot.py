@@ -257,6 +257,41 @@ def run(method: str, seed: int, frames: int, task: str = "corridor", reward_scal
             **({"curve": curve, "eval_s": eval_s, "train_ends": train_ends} if eval_every > 0 else {})}
 
 
+def check_args(p: argparse.ArgumentParser, a: argparse.Namespace) -> tuple[list[str], list[int]]:
+    """Refuse bad arguments before any run, naming the value (``p.error`` exits with status 2); return
+    (methods, seeds)."""
+    import math
+
+    methods = [m for m in a.methods.split(",") if m]
+    for m in methods:
+        if m not in SETTINGS:
+            p.error(f"unknown method {m!r}; valid: {', '.join(SETTINGS)}")
+    if not methods:
+        p.error(f"--methods names no method, got {a.methods!r}")
+    try:
+        seeds = [int(x) for x in a.seeds.split(",")]
+    except ValueError:
+        p.error(f"--seeds must be a comma list of integers, got {a.seeds!r}")
+    if a.frames <= 0 or a.eval_every < 0:
+        p.error(f"--frames must be > 0 and --eval-every >= 0, got {a.frames} and {a.eval_every}")
+    positive = {"--reward-scale": a.reward_scale, "--lr": a.lr, "--tau": a.tau}
+    for name, v in positive.items():
+        if v is not None and not (math.isfinite(v) and v > 0):
+            p.error(f"{name} must be a finite number > 0, got {v}")
+    for name, v in {"--noise": a.noise, "--entropy": a.entropy}.items():
+        if v is not None and not (math.isfinite(v) and v >= 0):
+            p.error(f"{name} must be a finite number >= 0, got {v}")
+    if a.kappa_max is not None and not 0 <= a.kappa_max <= 1:
+        p.error(f"--kappa-max must be in [0, 1], got {a.kappa_max}")
+    if a.tau is not None and not a.tau <= 1:
+        p.error(f"--tau must be in (0, 1], got {a.tau}")
+    if a.n_step != 1 and (not 1 <= a.n_step <= 8 or methods != ["dqn"]):
+        p.error(f"--n-step must be in 1..8 and applies to dqn only, got {a.n_step} with --methods {a.methods}")
+    if a.tau is not None and methods != ["dqn"]:
+        p.error(f"--tau applies to dqn only, got --methods {a.methods}")
+    return methods, seeds
+
+
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--methods", default=",".join(SETTINGS), help=f"comma list of {', '.join(SETTINGS)}")
@@ -276,10 +311,11 @@ def main(argv=None) -> None:
     p.add_argument("--eval-every", type=int, default=0,
                    help="greedy evaluation every this many frames, the learning curve (default 0: only at the end)")
     a = p.parse_args(argv)
+    methods, seeds = check_args(p, a)
     torch.set_num_threads(1)
     os.makedirs(os.path.dirname(a.out) or ".", exist_ok=True)
-    for seed in [int(x) for x in a.seeds.split(",")]:
-        for m in a.methods.split(","):
+    for seed in seeds:
+        for m in methods:
             res = run(m, seed, a.frames, a.task, a.reward_scale, a.entropy, a.eval_every, a.kappa_max, a.lr, a.noise, a.tau, a.n_step)
             with open(a.out, "a") as f:
                 f.write(json.dumps(res) + "\n")
