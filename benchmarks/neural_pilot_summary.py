@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 from collections import defaultdict
 
 import numpy as np
@@ -29,10 +30,18 @@ def load(paths: list[str]) -> dict:
     seen twice keeps its last row."""
     groups = defaultdict(dict)
     for path in paths:
+        if not os.path.isfile(path):
+            raise ValueError(f"no results file {path!r}")
         with open(path) as f:
-            for line in f:
+            for n, line in enumerate(f, 1):
                 if line.strip():
-                    row = json.loads(line)
+                    try:
+                        row = json.loads(line)
+                        missing = [k for k in ("task", "frames", "method", "seed") if k not in row]
+                    except json.JSONDecodeError as e:
+                        raise ValueError(f"{path}:{n} is not a JSON row of neural_corridor_pilot.py ({e})") from None
+                    if missing:
+                        raise ValueError(f"{path}:{n} lacks {missing}: not a row of neural_corridor_pilot.py")
                     setting = ", ".join(f"{k} {v:g}" for k, v in sorted(row.get("setting", {}).items()))
                     setting += f", reward x{row.get('reward_scale', 1.0):g}"
                     if row.get("noise", 1.0) != 1.0:  # a robustness row: its own group
@@ -144,7 +153,11 @@ def main(argv=None) -> None:
                         "the settings that contain any of them (default: all)")
     p.add_argument("--plot", default=None, help="PNG of the learning curves (runs with --eval-every only)")
     a = p.parse_args(argv)
-    groups = select(load(a.files), a.tasks, a.methods, a.setting)
+    try:
+        rows = load(a.files)
+    except ValueError as e:
+        p.error(str(e))
+    groups = select(rows, a.tasks, a.methods, a.setting)
     if not groups:
         raise SystemExit(f"no rows in {a.files} match --tasks {a.tasks} --methods {a.methods} --setting {a.setting}")
     print(table(groups, a.target))

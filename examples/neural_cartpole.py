@@ -229,10 +229,18 @@ def _key(method, setting, seed, lr_scale, stage):
 
 
 def load(path: str) -> list[dict]:
+    """The rows of ``runs.jsonl`` (none if it does not exist yet); a line that is not JSON is refused by number."""
     if not os.path.exists(path):
         return []
+    rows = []
     with open(path) as f:
-        return [json.loads(line) for line in f if line.strip()]
+        for n, line in enumerate(f, 1):
+            if line.strip():
+                try:
+                    rows.append(json.loads(line))
+                except json.JSONDecodeError as e:
+                    raise ValueError(f"{path}:{n} is not a JSON row ({e}); fix or remove that line to resume") from None
+    return rows
 
 
 def search_scores(rows: list[dict], quick: bool = False) -> dict:
@@ -431,7 +439,10 @@ def main(argv=None) -> list[str]:
     path = os.path.join(a.out, "runs.jsonl")
     written = []
     for stage in a.stages:
-        rows = load(path)
+        try:
+            rows = load(path)
+        except ValueError as e:
+            p.error(str(e))
         if stage == "report":
             seeds = SEARCH_SEEDS[:1] if a.quick else SEARCH_SEEDS
             used = [r for r in rows if (r["stage"] != "search" or r["seed"] in seeds)

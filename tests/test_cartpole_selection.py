@@ -128,3 +128,13 @@ def test_probe_after_another_stage_runs_the_setting_it_was_given(study, monkeypa
                 "--lr-scales", "0.3", "--out", str(tmp_path)])
     probes = [r for r in study.load(str(tmp_path / "runs.jsonl")) if r["stage"] == "probe"]
     assert [(r["setting"], r["seed"], r["lr_scale"]) for r in probes] == [(given, s, 0.3) for s in study.FINAL_SEEDS[:2]]
+
+
+def test_a_cut_short_line_in_runs_jsonl_is_refused_by_number_and_left_as_it_is(study, capsys, tmp_path):
+    path = tmp_path / "runs.jsonl"
+    text = json.dumps(search_rows(study, {}, {})[0]) + '\n{"stage": "search", "meth'
+    path.write_text(text)
+    with pytest.raises(SystemExit):
+        study.main(["search", "--out", str(tmp_path)])
+    assert f"{path}:2 is not a JSON row" in capsys.readouterr().err
+    assert path.read_text() == text

@@ -77,3 +77,18 @@ def test_main_keeps_every_setting_named_by_a_repeated_filter(results, capsys):
     summary.main([results, "--setting", "entropy 0.03", "--setting", "noise x4"])
     rows = [s for s in capsys.readouterr().out.splitlines() if s.startswith("| corridor")]
     assert len(rows) == 2 and "entropy 0.03" in rows[0] and "noise x4" in rows[1]
+
+
+def test_main_refuses_a_missing_file_and_a_bad_line_by_name(results, tmp_path, capsys):
+    with pytest.raises(SystemExit):
+        summary.main([str(tmp_path / "none.jsonl")])
+    assert "no results file" in capsys.readouterr().err
+    bad = tmp_path / "bad.jsonl"
+    bad.write_text(open(results).read() + '{"task": "corridor-room3-es", "frames"\n')   # a line cut short
+    with pytest.raises(SystemExit):
+        summary.main([results, str(bad)])
+    assert f"{bad}:7 is not a JSON row" in capsys.readouterr().err
+    bad.write_text('{"task": "corridor-room3-es", "frames": 1000, "method": "qirl"}\n')  # no seed
+    with pytest.raises(SystemExit):
+        summary.main([str(bad)])
+    assert "lacks ['seed']" in capsys.readouterr().err
