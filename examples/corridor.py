@@ -58,6 +58,7 @@ from qirl_torch.configs import config_hyperparameters, make_qirl  # noqa: E402
 from qirl_torch.evaluation import mean_ci, proportion_ci  # noqa: E402
 from qirl_torch.hyperparameters import scheduled_hyperparameters, step_size_schedule  # noqa: E402
 from qirl_torch.nav_runner import NavRunner  # noqa: E402
+from qirl_torch.cli.common import positive_int  # noqa: E402
 
 METHODS = ("judged-action", "judged-boltzmann", "paper", "q-epsilon-greedy", "q-boltzmann")
 SENSOR_ANGLES = [math.radians(a) for a in (0.0, 45.0, 90.0, 180.0, -90.0, -45.0)]  # corridor.SENSOR_ANGLES_DEG
@@ -174,15 +175,15 @@ def main(argv=None) -> list[str]:
     parser.add_argument("--noise", type=float, nargs="+", default=[1.0], help="sensor-noise factors (default 1)")
     parser.add_argument("--methods", nargs="+", default=list(METHODS), choices=METHODS,
                         help="any of " + ", ".join(METHODS) + " (default all)")
-    parser.add_argument("--learners", type=int, default=10, help="independent learners (seeds) per method (default 10)")
+    parser.add_argument("--learners", type=positive_int, default=10, help="independent learners (seeds) per method (default 10)")
     parser.add_argument("--seed", type=int, default=0,
                         help="first learner seed N: learners N..N+L-1, training env seed N (default 0; fresh seeds: e.g. 100)")
-    parser.add_argument("--robots", type=int, default=128, help="robots per learner (one table; default 128)")
-    parser.add_argument("--steps", type=int, default=1_000_000, help="robot-steps per learner (default 1e6)")
-    parser.add_argument("--checkpoints", type=int, default=10, help="greedy evaluations along training (default 10)")
-    parser.add_argument("--eval-episodes", type=int, default=20, help="greedy episodes per learner at a checkpoint")
-    parser.add_argument("--final-episodes", type=int, default=100, help="greedy episodes per learner at the end")
-    parser.add_argument("--bearings", type=int, default=8, help="goal-bearing sectors of the discretiser")
+    parser.add_argument("--robots", type=positive_int, default=128, help="robots per learner (one table; default 128)")
+    parser.add_argument("--steps", type=positive_int, default=1_000_000, help="robot-steps per learner (default 1e6)")
+    parser.add_argument("--checkpoints", type=positive_int, default=10, help="greedy evaluations along training (default 10)")
+    parser.add_argument("--eval-episodes", type=positive_int, default=20, help="greedy episodes per learner at a checkpoint")
+    parser.add_argument("--final-episodes", type=positive_int, default=100, help="greedy episodes per learner at the end")
+    parser.add_argument("--bearings", type=positive_int, default=8, help="goal-bearing sectors of the discretiser")
     parser.add_argument("--distance-edges", type=lambda v: tuple(float(x) for x in v.split(",") if x), default=(),
                         help="goal-distance bin edges in metres, comma-separated (default none)")
     parser.add_argument("--eta", type=float, default=0.1, help="learning rate (default 0.1)")
@@ -192,7 +193,7 @@ def main(argv=None) -> list[str]:
     parser.add_argument("--epsilon", type=float, default=0.1,
                         help="epsilon-greedy rate and judged-action's floor (default 0.1)")
     parser.add_argument("--temperature", type=float, default=1.0, help="Boltzmann temperature")
-    parser.add_argument("--max-steps", type=int, default=400, help="episode time limit")
+    parser.add_argument("--max-steps", type=positive_int, default=400, help="episode time limit")
     parser.add_argument("--collision-reward", type=float, default=-100.0, help="paper: -100")
     parser.add_argument("--shaping", type=float, default=0.0,
                         help="shaping on the room-centre distance in training, reward + C (d - gamma_s d'), d in metres "

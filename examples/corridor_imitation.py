@@ -21,6 +21,7 @@ sys.path.insert(0, os.path.dirname(__file__))
 from corridor import SENSOR_ANGLES, corridor_params, greedy_eval  # noqa: E402
 
 from qirl_envs import Corridor, RangeDiscretizer, office_floor_plan  # noqa: E402
+from qirl_torch.cli.common import positive_int  # noqa: E402
 
 
 def scripted_actions(pose: torch.Tensor, door_x: float, corridor_y: float, room_y: float) -> torch.Tensor:
@@ -42,8 +43,8 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--room", type=int, default=3, help="target room on the north side, 0-4 (default 3, the paper's)")
     parser.add_argument("--noise", type=float, default=1.0, help="sensor-noise factor (default 1)")
-    parser.add_argument("--bearings", type=int, default=8, help="goal-bearing sectors of the discretiser (default 8)")
-    parser.add_argument("--episodes", type=int, default=2000, help="episodes of the scripted controller (default 2000)")
+    parser.add_argument("--bearings", type=positive_int, default=8, help="goal-bearing sectors of the discretiser (default 8)")
+    parser.add_argument("--episodes", type=positive_int, default=2000, help="episodes of the scripted controller (default 2000)")
     args = parser.parse_args()
     torch.set_num_threads(1)
     plan = office_floor_plan(target_room=("north", args.room))

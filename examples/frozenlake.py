@@ -28,14 +28,15 @@ from qirl_torch import Hyperparameters, QiRL, QLearning  # noqa: E402
 from qirl_torch.configs import make_qirl  # noqa: E402
 from qirl_torch.run_dir import progress  # noqa: E402
 from qirl_torch.torchrl import LearnerTables, TabularUpdate, make_collector, qirl_policy  # noqa: E402
+from qirl_torch.cli.common import positive_int  # noqa: E402
 
 
 def parse_args(argv=None):
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--map", choices=["4x4", "8x8"], default="4x4", help="FrozenLake-v1 (4x4) or FrozenLake8x8-v1")
     parser.add_argument("--slippery", action="store_true", help="Gymnasium's slippery ice (default: not slippery)")
-    parser.add_argument("--frames", type=int, default=20_000, help="env steps per algorithm (default 20000)")
-    parser.add_argument("--frames-per-batch", type=int, default=500,
+    parser.add_argument("--frames", type=positive_int, default=20_000, help="env steps per algorithm (default 20000)")
+    parser.add_argument("--frames-per-batch", type=positive_int, default=500,
                         help="collector batch: frames between table updates and greedy evaluations (default 500)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the env and the learners (default 0)")
     parser.add_argument("--out", default="outputs/frozenlake", help="folder for the JSON (default outputs/frozenlake)")

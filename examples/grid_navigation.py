@@ -69,6 +69,7 @@ from qirl_torch.configs import config_hyperparameters, make_qirl  # noqa: E402
 from qirl_torch.evaluation import mean_ci, proportion_ci  # noqa: E402
 from qirl_torch.hyperparameters import scheduled_hyperparameters  # noqa: E402
 from qirl_torch.nav_runner import NavRunner  # noqa: E402
+from qirl_torch.cli.common import positive_int  # noqa: E402
 
 METHODS = ("judged-action", "judged-boltzmann", "paper", "q-epsilon-greedy", "q-boltzmann")
 LABELS = {"judged-action": "QiRL default (judged-action)", "judged-boltzmann": "QiRL judged-boltzmann",
@@ -765,13 +766,13 @@ def main(argv=None) -> list[str]:
     parser.add_argument("--quick", action="store_true",
                         help="frames 1e5 (fig6, fig7), 2e5 (random), 5 greedy evaluations, unless given: all parts "
                              "in about 4 minutes on 2 cores")
-    parser.add_argument("--seeds", type=int, default=10, help="learners (seeds) per method")
+    parser.add_argument("--seeds", type=positive_int, default=10, help="learners (seeds) per method")
     parser.add_argument("--first-seed", type=int, default=0,
                         help="learner seeds --first-seed .. + --seeds - 1, and the training env's seed (default 0; "
                              "suffix _seedS): fresh seeds for a confirmation run")
     parser.add_argument("--pairs-seed", type=int, default=12345,
                         help="random/reference: the generator seed of the held-out start-goal pairs (default 12345; suffix _pairsP)")
-    parser.add_argument("--pairs", type=int, default=100,
+    parser.add_argument("--pairs", type=positive_int, default=100,
                         help="random/reference: the number of held-out start-goal pairs (default 100; suffix _NNNpairs)")
     parser.add_argument("--eta", type=float, default=0.1, help="learning rate (the paper: 0.01)")
     parser.add_argument("--eta-final", type=float, default=None,
@@ -789,13 +790,13 @@ def main(argv=None) -> list[str]:
     parser.add_argument("--tau-final", type=float, default=None,
                         help="fig7/random: the temperature decays as the step size to this in the last part "
                              "(suffix _tautoT; default: constant --tau)")
-    parser.add_argument("--wander-steps", type=float, default=None, help="frames per learner, Fig. 6 (default 1e6; quick 1e5)")
-    parser.add_argument("--nav-steps", type=float, default=None, help="frames per learner, Fig. 7 (default 2e6; quick 1e5)")
-    parser.add_argument("--random-steps", type=float, default=None,
+    parser.add_argument("--wander-steps", type=positive_int, default=None, help="frames per learner, Fig. 6 (default 1e6; quick 1e5)")
+    parser.add_argument("--nav-steps", type=positive_int, default=None, help="frames per learner, Fig. 7 (default 2e6; quick 1e5)")
+    parser.add_argument("--random-steps", type=positive_int, default=None,
                         help="frames per learner, random pairs (default 2e6; quick 2e5)")
-    parser.add_argument("--wander-limit", type=int, default=10_000, help="time limit of a wander episode")
-    parser.add_argument("--nav-limit", type=int, default=1000, help="time limit of a navigation episode")
-    parser.add_argument("--train-limit", type=int, default=None,
+    parser.add_argument("--wander-limit", type=positive_int, default=10_000, help="time limit of a wander episode")
+    parser.add_argument("--nav-limit", type=positive_int, default=1000, help="time limit of a navigation episode")
+    parser.add_argument("--train-limit", type=positive_int, default=None,
                         help="fig7/random: the navigation episodes' time limit in training only (a truncation, which "
                              "bootstraps; suffix _trainT; default --nav-limit); the evaluations keep --nav-limit")
     parser.add_argument("--distance-edges", type=lambda v: tuple(float(x) for x in v.split(",") if x), default=(),
@@ -804,7 +805,7 @@ def main(argv=None) -> list[str]:
     parser.add_argument("--maps", nargs="+", default=list(MAPS), choices=MAPS, help="maps (default both)")
     parser.add_argument("--blocked-edge", type=float, default=10.0,
                         help="fig7/random/reference: a sector reads blocked below this range in cells (default 10)")
-    parser.add_argument("--bearings", type=int, default=8,
+    parser.add_argument("--bearings", type=positive_int, default=8,
                         help="goal-bearing sectors of the discretiser for fig7/random/reference (default 8)")
     parser.add_argument("--last-move", action="store_true",
                         help="fig7/random: the robot's previous move in the observation and the state (x 9 states; "
@@ -825,7 +826,7 @@ def main(argv=None) -> list[str]:
                              "others; amplitudes epsilon-greedy on its move) to see whether training keeps it "
                              "(suffix _initNAME_gapGAP)")
     parser.add_argument("--init-gap", type=float, default=50.0, help="--init-policy: the Q gap (default 50)")
-    parser.add_argument("--checkpoints", type=int, default=None,
+    parser.add_argument("--checkpoints", type=positive_int, default=None,
                         help="greedy evaluations along training (default 20; quick 5)")
     parser.add_argument("--merge", nargs="+", default=None, metavar="JSON",
                         help="draw one random-pairs figure from these result files (no training) to "

@@ -34,6 +34,7 @@ from qirl_torch.baselines import q_learning_update_, selection_probabilities
 from qirl_torch.evaluation import proportion_ci
 from qirl_torch.judged import JudgedQiRL
 from qirl_torch.study import run_study
+from qirl_torch.cli.common import positive_int
 
 
 class NoLagOracle(JudgedQiRL):
@@ -72,8 +73,8 @@ VARIANTS = {
 def main(argv=None) -> str:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--graphs", default="5,17", help="random graph indices (seed 1000 + g), default 5,17")
-    p.add_argument("--seeds", type=int, default=50)
-    p.add_argument("--episodes", type=int, default=2000)
+    p.add_argument("--seeds", type=positive_int, default=50)
+    p.add_argument("--episodes", type=positive_int, default=2000)
     p.add_argument("--epsilon", type=float, default=0.3, help="for every method (default 0.3, the default's)")
     p.add_argument("--out", default="outputs/judged_lag")
     p.add_argument("--quick", action="store_true", help="smoke run: random-17, 8 seeds, 500 episodes")

@@ -32,6 +32,7 @@ from qirl_envs import MARKOV58_STARTS, load_markov58  # noqa: E402
 from qirl_torch import Hyperparameters, QLearning, TDControl  # noqa: E402
 from qirl_torch.configs import make_qirl  # noqa: E402
 from qirl_torch.study import run_study  # noqa: E402
+from qirl_torch.cli.common import positive_int  # noqa: E402
 
 START_NAMES = {s: f"S{s + 1}" for s in MARKOV58_STARTS}
 METHODS = ("qirl-paper", "qirl-matched", "td", "q")
@@ -40,16 +41,16 @@ METHODS = ("qirl-paper", "qirl-matched", "td", "q")
 def parse_args(argv=None):
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--quick", action="store_true", help="3 learning rates x 4 starts x 10 seeds, 600 episodes")
-    p.add_argument("--episodes", type=int, default=None, help="episodes per learner (default 3000; quick 600)")
-    p.add_argument("--seeds", type=int, default=None, help="seeds per setting (default 100; quick 10)")
+    p.add_argument("--episodes", type=positive_int, default=None, help="episodes per learner (default 3000; quick 600)")
+    p.add_argument("--seeds", type=positive_int, default=None, help="seeds per setting (default 100; quick 10)")
     p.add_argument("--methods", default=",".join(METHODS),
                    help="comma-separated subset of qirl-paper (the paper's rule), qirl-matched (phase-matched), "
                         "td (TD(0) control, epsilon-greedy), q (Q-learning, epsilon-greedy); default all")
     p.add_argument("--out", default="outputs/markov58", help="folder for the JSON (default outputs/markov58)")
     p.add_argument("--figures", default=None, help="folder for the PNG (default: --out)")
-    p.add_argument("--threads", type=int, default=max(1, torch.get_num_threads()),
+    p.add_argument("--threads", type=positive_int, default=max(1, torch.get_num_threads()),
                    help="torch threads (default: torch's default here)")
-    p.add_argument("--max-episode-steps", type=int, default=100,
+    p.add_argument("--max-episode-steps", type=positive_int, default=100,
                    help="time limit per episode (truncation); the shortest paths are 8-15 steps")
     args = p.parse_args(argv)
     bad = [m for m in args.methods.split(",") if m not in METHODS]

@@ -44,6 +44,7 @@ import torch
 from torch import nn
 
 from qirl_torch.evaluation import iqm_ci, mean_ci
+from qirl_torch.cli.common import positive_int
 
 FRAMES = 100_000
 N_ENVS, STEPS = 8, 128            # 1024 frames per batch
@@ -396,7 +397,7 @@ def main(argv=None) -> list[str]:
     p.add_argument("--figures", default=None, help="folder for cartpole_curves.png (default: --out)")
     p.add_argument("--methods", default=",".join(METHODS), help=f"comma list of {', '.join(METHODS)} (default: all)")
     p.add_argument("--shard", default="0/1", help="i/n: run every n-th job of a stage starting at i (default 0/1)")
-    p.add_argument("--frames", type=int, default=None, help=f"frames per run (default {FRAMES}; --quick 4096)")
+    p.add_argument("--frames", type=positive_int, default=None, help=f"frames per run (default {FRAMES}; --quick 4096)")
     p.add_argument("--robust-seeds", type=int, default=len(ROBUST_SEEDS),
                    help=f"robust and probe stages (and the report): the first N final seeds (default {len(ROBUST_SEEDS)})")
     p.add_argument("--lr-scales", default="0.3,3", help="robust and probe stages: learning-rate factors (default 0.3,3)")

@@ -20,6 +20,7 @@ warnings.filterwarnings("ignore", category=FutureWarning)
 warnings.filterwarnings("ignore", message=".*wasn't part of the annotations")  # TorchRL LossModule attribute notes
 
 from qirl_envs import CorridorEnv, office_floor_plan, save_trajectories_png  # noqa: E402
+from qirl_torch.cli.common import positive_int  # noqa: E402
 from qirl_torch.neural import (  # noqa: E402
     NeuralQiRLLoss,
     ValueNetwork,
@@ -34,7 +35,7 @@ def main(argv=None) -> list[str]:
     """Train, evaluate, draw; returns the paths written."""
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--quick", action="store_true", help="4096 frames (under a minute on one thread)")
-    parser.add_argument("--frames", type=int, default=12_288, help="training frames (default 12288)")
+    parser.add_argument("--frames", type=positive_int, default=12_288, help="training frames (default 12288)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the weights and the env (default 0)")
     parser.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate (default 1e-3)")
     parser.add_argument("--out", default="outputs", help="folder for neural_corridor.json (default outputs)")

@@ -38,6 +38,7 @@ from qirl_torch import Hyperparameters, QLearning, TDControl  # noqa: E402
 from qirl_torch.configs import CONFIGURATIONS, make_qirl  # noqa: E402
 from qirl_torch.evaluation import iqm_ci, proportion_ci  # noqa: E402
 from qirl_torch.study import run_study  # noqa: E402
+from qirl_torch.cli.common import positive_int  # noqa: E402
 
 QIRL_METHODS = CONFIGURATIONS
 BASELINES = ("td-egreedy", "td-boltzmann", "q-egreedy", "q-boltzmann")
@@ -47,8 +48,8 @@ def parse_args(argv=None):
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--quick", action="store_true", help="markov58 + 1 random graph, 2 rates, 8 seeds, 400 episodes")
     p.add_argument("--graphs", type=int, default=None, help="random graphs besides markov58 (default 20)")
-    p.add_argument("--seeds", type=int, default=None, help="seeds per setting (default 100)")
-    p.add_argument("--episodes", type=int, default=None, help="episodes per run (default 2000)")
+    p.add_argument("--seeds", type=positive_int, default=None, help="seeds per setting (default 100)")
+    p.add_argument("--episodes", type=positive_int, default=None, help="episodes per run (default 2000)")
     p.add_argument("--etas", default=None, help="comma-separated learning rates (default 0.01..0.12)")
     p.add_argument("--methods", default=",".join(QIRL_METHODS + BASELINES),
                    help="comma-separated; QiRL configurations " + ", ".join(QIRL_METHODS) + "; baselines "
@@ -56,7 +57,7 @@ def parse_args(argv=None):
     p.add_argument("--epsilon", type=float, default=0.1, help="epsilon of the epsilon-greedy baselines and the "
                                                               "judged configurations' floor (default 0.1)")
     p.add_argument("--temperature", type=float, default=1.0, help="Boltzmann temperature (default 1)")
-    p.add_argument("--max-episode-steps", type=int, default=100,
+    p.add_argument("--max-episode-steps", type=positive_int, default=100,
                    help="time limit per episode (truncation); shortest paths are 6-15 steps")
     p.add_argument("--out", default="outputs/robustness", help="folder for results.json (default outputs/robustness)")
     p.add_argument("--figures", default=None, help="folder for the PNGs (default: --out)")

@@ -39,6 +39,7 @@ from qirl_envs.tabular import evaluate_policy, mdp_from_gymnasium, value_iterati
 from qirl_torch import Hyperparameters, QLearning, TabularLearner, TDControl  # noqa: E402
 from qirl_torch.configs import CONFIGURATIONS, config_hyperparameters, make_qirl  # noqa: E402
 from qirl_torch.evaluation import mean_ci, proportion_ci  # noqa: E402
+from qirl_torch.cli.common import positive_int  # noqa: E402
 
 #: (gymnasium id, make kwargs, episodes per learner, max episode steps)
 TASKS = {
@@ -195,9 +196,9 @@ def main(argv=None) -> list[str]:
                     help="any of " + ", ".join(list(CONFIGURATIONS) + list(BASELINES)) + " (default all)")
     ap.add_argument("--etas", nargs="+", type=float, default=list(ETAS),
                     help="learning rates (default " + " ".join(map(str, ETAS)) + ")")
-    ap.add_argument("--seeds", type=int, default=30, help="learners per task, method and eta (default 30)")
+    ap.add_argument("--seeds", type=positive_int, default=30, help="learners per task, method and eta (default 30)")
     ap.add_argument("--episodes-scale", type=float, default=1.0, help="multiply every task's episode budget")
-    ap.add_argument("--segment", type=int, default=2000, help="lockstep steps between curve evaluations")
+    ap.add_argument("--segment", type=positive_int, default=2000, help="lockstep steps between curve evaluations")
     ap.add_argument("--epsilon", type=float, default=0.1,
                     help="epsilon of every method that has one (epsilon-greedy selection; the judged configurations' "
                          "exploration floor; default 0.1)")

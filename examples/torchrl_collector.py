@@ -16,10 +16,11 @@ from qirl_envs import MARKOV58_GOAL, MARKOV58_STARTS, TabularEnv, load_markov58
 from qirl_torch import Hyperparameters
 from qirl_torch.configs import make_qirl
 from qirl_torch.torchrl import LearnerTables, TabularUpdate, log_metrics, make_collector, make_logger, qirl_policy
+from qirl_torch.cli.common import positive_int
 
 parser = argparse.ArgumentParser(description=__doc__)
-parser.add_argument("--learners", type=int, default=16, help="independent learners (env batch size B)")
-parser.add_argument("--frames", type=int, default=80_000, help="total transitions over all learners")
+parser.add_argument("--learners", type=positive_int, default=16, help="independent learners (env batch size B)")
+parser.add_argument("--frames", type=positive_int, default=80_000, help="total transitions over all learners")
 parser.add_argument("--log-dir", default=os.path.join("outputs", "torchrl_collector"),
                     help="folder of the CSV logs (default outputs/torchrl_collector)")
 args = parser.parse_args()

@@ -206,6 +206,48 @@ def test_training_is_deterministic_from_a_seed():
     assert torch.equal(run(), run())
 
 
+BAD_FRAMES = [
+    ({"total_frames": -1}, r"total_frames must lie in \[1, 2\*\*62\], got -1"),   # a collector would run forever
+    ({"total_frames": 0}, r"total_frames must lie in \[1, 2\*\*62\], got 0"),
+    ({"total_frames": 256.0}, "total_frames must be an int, got float 256.0"),
+    ({"frames_per_batch": 0}, r"frames_per_batch must lie in \[1, 2\*\*62\], got 0"),
+    ({"frames_per_batch": 100}, "frames_per_batch 100 must be a multiple of the env batch"),
+]
+
+
+def _refused_unchanged(fn, loss, kwargs, message, **extra):
+    env, actor = loss.env, loss.actor
+    before = [p.detach().clone() for p in loss.module.parameters()]
+    opt = torch.optim.Adam(loss.module.parameters(), lr=3e-3)
+    with pytest.raises((ValueError, TypeError), match=message):
+        fn(env, actor, loss.module, opt, **{"total_frames": 256, "frames_per_batch": 64, **kwargs}, **extra)
+    assert all(torch.equal(a, b) for a, b in zip(before, loss.module.parameters()))
+
+
+class _Setup:
+    def __init__(self, on_policy: bool):
+        from qirl_torch.neural import AmplificationLoss
+
+        self.env, self.actor, self.module = make(0)
+        if on_policy:
+            critic = value_operator(ValueNetwork.from_spec(self.env.observation_spec["observation"], hidden=(8,)))
+            self.module = AmplificationLoss(self.actor, critic, k=1.0)
+            self.module.make_value_estimator(gamma=0.99, lmbda=0.95)
+
+
+@pytest.mark.parametrize("kwargs, message", BAD_FRAMES + [
+    ({"updates_per_batch": 0}, r"updates_per_batch must lie in \[1, 2\*\*62\], got 0")])
+def test_train_neural_qirl_refuses_bad_counts_before_collecting(kwargs, message):
+    _refused_unchanged(train_neural_qirl, _Setup(on_policy=False), kwargs, message)
+
+
+@pytest.mark.parametrize("kwargs, message", BAD_FRAMES)
+def test_train_on_policy_refuses_bad_counts_before_collecting(kwargs, message):
+    from qirl_torch.neural import train_on_policy
+
+    _refused_unchanged(train_on_policy, _Setup(on_policy=True), kwargs, message)
+
+
 # ---------------------------------------------------------------------------------------- loss
 def test_amplification_target_matches_core_operators():
     torch.manual_seed(1)

@@ -357,3 +357,28 @@ def test_collector_on_cuda_equals_cpu():
             update(batch)
         results.append(tables.core_tables()["values"].cpu())
     assert torch.allclose(results[0], results[1], atol=1e-5)
+
+
+@pytest.mark.parametrize("kwargs, error, message", [
+    ({"total_frames": -5}, ValueError, r"total_frames \(or -1 to collect without end\) must lie in \[1, 2\*\*62\], got -5"),
+    ({"total_frames": 0}, ValueError, r"must lie in \[1, 2\*\*62\], got 0"),
+    ({"total_frames": 80.0}, TypeError, "total_frames .* must be an int, got float 80.0"),
+    ({"frames_per_batch": 0}, ValueError, r"frames_per_batch must lie in \[1, 2\*\*62\], got 0"),
+])
+def test_make_collector_refuses_frame_counts_torchrl_would_run_forever_on(kwargs, error, message):
+    """TorchRL reads any total_frames < 0 as 'without end': -5 must not start an endless collection."""
+    mdp, hp = load_markov58(), _hp()
+    env, tables, policy, update = _setup(ALGOS["qirl"], mdp, hp)
+    with pytest.raises(error, match=message):
+        make_collector(env, policy, **{"frames_per_batch": B, "total_frames": B * 3, **kwargs})
+
+
+def test_make_collector_keeps_minus_one_as_without_end():
+    mdp, hp = load_markov58(), _hp()
+    env, tables, policy, update = _setup(ALGOS["qirl"], mdp, hp)
+    collector = make_collector(env, policy, frames_per_batch=B)
+    for i, batch in enumerate(collector):
+        if i == 4:
+            break
+    collector.shutdown()
+    assert i == 4 and batch.numel() == B

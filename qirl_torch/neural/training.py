@@ -12,7 +12,17 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.nn.probabilistic import InteractionType, set_interaction_type
 
+from ..validation import check_count
+
 __all__ = ["train_neural_qirl", "train_on_policy", "evaluate_policy"]
+
+
+def _check_frames(total_frames, frames_per_batch, env) -> None:
+    """Refuse frame counts a collector would misread (TorchRL's ``total_frames`` < 0 means "run forever")."""
+    check_count(total_frames, "total_frames")
+    check_count(frames_per_batch, "frames_per_batch")
+    if frames_per_batch % env.batch_size.numel():
+        raise ValueError(f"frames_per_batch {frames_per_batch} must be a multiple of the env batch {tuple(env.batch_size)}")
 
 
 def _descend(optimizer, params, losses, max_grad_norm) -> None:
@@ -46,8 +56,8 @@ def train_neural_qirl(env, actor, loss_module, optimizer, *, total_frames: int, 
     """
     from torchrl.collectors import Collector
 
-    if frames_per_batch % env.batch_size.numel():
-        raise ValueError(f"frames_per_batch {frames_per_batch} must be a multiple of the env batch {tuple(env.batch_size)}")
+    _check_frames(total_frames, frames_per_batch, env)
+    check_count(updates_per_batch, "updates_per_batch")
     collector = Collector(env, actor, frames_per_batch=frames_per_batch, total_frames=total_frames,
                           auto_register_policy_transforms=False)
     history, frames = [], 0
@@ -97,8 +107,7 @@ def train_on_policy(env, actor, loss_module, optimizer, *, total_frames: int, fr
     """
     from torchrl.collectors import Collector
 
-    if frames_per_batch % env.batch_size.numel():
-        raise ValueError(f"frames_per_batch {frames_per_batch} must be a multiple of the env batch {tuple(env.batch_size)}")
+    _check_frames(total_frames, frames_per_batch, env)
     if epochs < 1 or minibatches < 1:
         raise ValueError(f"epochs and minibatches must be >= 1, got {epochs}, {minibatches}")
     n_batches = max(total_frames // frames_per_batch, 1)

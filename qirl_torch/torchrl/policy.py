@@ -266,8 +266,15 @@ def make_collector(env, policy: TabularPolicy, *, frames_per_batch: int, total_f
     ``num_workers=None``: ``torchrl.collectors.Collector(env, policy, ...)`` (``env`` an env or a
     callable). ``num_workers=n``: ``MultiSyncCollector([env] * n, policy, ...)`` (``env`` must then
     be a callable that makes an env). ``auto_register_policy_transforms`` defaults to False.
+    ``total_frames=-1`` (the default) collects without end, as in TorchRL; any other value must be >= 1.
     """
     from torchrl.collectors import Collector, MultiSyncCollector
+
+    from ..validation import check_count
+
+    check_count(frames_per_batch, "frames_per_batch")
+    if total_frames != -1 or isinstance(total_frames, bool):
+        check_count(total_frames, "total_frames (or -1 to collect without end)")
 
     kwargs.setdefault("auto_register_policy_transforms", False)
     with policy.frozen_streams():
