@@ -34,6 +34,8 @@ import time
 
 import torch
 
+from qirl_torch.cli.common import positive_int
+
 # neural_comparison beside this file; grid_navigation and neural_cartpole in examples/ (once, at import)
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "examples"))
@@ -151,6 +153,15 @@ def train_dqn(env, qnet, frames: int, s: dict, callback) -> None:
     collector.shutdown()
 
 
+def check_dqn_knobs(method: str, tau: float | None, n_step: int) -> None:
+    """``tau`` and ``n_step`` are dqn's knobs: refuse them for another method or out of range (ValueError)."""
+    if tau is not None and (method != "dqn" or not 0.0 < tau <= 1.0):
+        raise ValueError(f"tau applies to dqn only and must be in (0, 1], got tau {tau} for method {method!r}")
+    if n_step != 1 and (method != "dqn" or not 1 <= n_step <= 8):
+        raise ValueError(f"n_step applies to dqn only and must be in 1..8 (its batches hold 8 steps per robot), "
+                         f"got n_step {n_step} for method {method!r}")
+
+
 def run(method: str, seed: int, frames: int, task: str = "corridor", reward_scale: float = 1.0,
         entropy: float | None = None, eval_every: int = 0, kappa_max: float | None = None,
         lr: float | None = None, noise: float = 1.0, tau: float | None = None, n_step: int = 1) -> dict:
@@ -173,11 +184,7 @@ def run(method: str, seed: int, frames: int, task: str = "corridor", reward_scal
 
     from qirl_torch.env_runner import reward_is_positive
 
-    if tau is not None and (method != "dqn" or not 0.0 < tau <= 1.0):
-        raise ValueError(f"tau applies to dqn only and must be in (0, 1], got tau {tau} for method {method!r}")
-    if n_step != 1 and (method != "dqn" or not 1 <= n_step <= 8):
-        raise ValueError(f"n_step applies to dqn only and must be in 1..8 (its batches hold 8 steps per robot), "
-                         f"got n_step {n_step} for method {method!r}")
+    check_dqn_knobs(method, tau, n_step)
     torch.manual_seed(seed)
     env = make_task(task + "-train" if task.endswith("-es") else task, 16, seed, noise)
     if reward_scale != 1.0:
@@ -272,10 +279,9 @@ def check_args(p: argparse.ArgumentParser, a: argparse.Namespace) -> tuple[list[
         seeds = [int(x) for x in a.seeds.split(",")]
     except ValueError:
         p.error(f"--seeds must be a comma list of integers, got {a.seeds!r}")
-    if a.frames <= 0 or a.eval_every < 0:
-        p.error(f"--frames must be > 0 and --eval-every >= 0, got {a.frames} and {a.eval_every}")
-    positive = {"--reward-scale": a.reward_scale, "--lr": a.lr, "--tau": a.tau}
-    for name, v in positive.items():
+    if a.eval_every < 0:
+        p.error(f"--eval-every must be >= 0, got {a.eval_every}")
+    for name, v in {"--reward-scale": a.reward_scale, "--lr": a.lr}.items():
         if v is not None and not (math.isfinite(v) and v > 0):
             p.error(f"{name} must be a finite number > 0, got {v}")
     for name, v in {"--noise": a.noise, "--entropy": a.entropy}.items():
@@ -283,12 +289,11 @@ def check_args(p: argparse.ArgumentParser, a: argparse.Namespace) -> tuple[list[
             p.error(f"{name} must be a finite number >= 0, got {v}")
     if a.kappa_max is not None and not 0 <= a.kappa_max <= 1:
         p.error(f"--kappa-max must be in [0, 1], got {a.kappa_max}")
-    if a.tau is not None and not a.tau <= 1:
-        p.error(f"--tau must be in (0, 1], got {a.tau}")
-    if a.n_step != 1 and (not 1 <= a.n_step <= 8 or methods != ["dqn"]):
-        p.error(f"--n-step must be in 1..8 and applies to dqn only, got {a.n_step} with --methods {a.methods}")
-    if a.tau is not None and methods != ["dqn"]:
-        p.error(f"--tau applies to dqn only, got --methods {a.methods}")
+    for m in methods:
+        try:
+            check_dqn_knobs(m, a.tau, a.n_step)
+        except ValueError as e:
+            p.error(f"--tau / --n-step: {e}")
     return methods, seeds
 
 
@@ -296,7 +301,7 @@ def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--methods", default=",".join(SETTINGS), help=f"comma list of {', '.join(SETTINGS)}")
     p.add_argument("--seeds", default="0,1", help="comma list of seeds (default 0,1)")
-    p.add_argument("--frames", type=int, default=200_000, help="frames per run (default 2e5)")
+    p.add_argument("--frames", type=positive_int, default=200_000, help="frames per run (default 2e5)")
     p.add_argument("--task", default="corridor", choices=TASKS, help="robot task (default corridor: room north 0)")
     p.add_argument("--out", default="outputs/corridor_pilot.jsonl", help="JSON-lines file (appended)")
     p.add_argument("--reward-scale", type=float, default=1.0, help="training rewards x this (default 1; e.g. 0.01)")

@@ -37,9 +37,9 @@ def load(paths: list[str]) -> dict:
                 if line.strip():
                     try:
                         row = json.loads(line)
-                        missing = [k for k in ("task", "frames", "method", "seed") if k not in row]
                     except json.JSONDecodeError as e:
                         raise ValueError(f"{path}:{n} is not a JSON row of neural_corridor_pilot.py ({e})") from None
+                    missing = [k for k in ("task", "frames", "method", "seed") if k not in row]
                     if missing:
                         raise ValueError(f"{path}:{n} lacks {missing}: not a row of neural_corridor_pilot.py")
                     setting = ", ".join(f"{k} {v:g}" for k, v in sorted(row.get("setting", {}).items()))

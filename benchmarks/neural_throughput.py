@@ -25,6 +25,8 @@ import time
 
 import torch
 
+from qirl_torch.cli.common import positive_int
+
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))  # neural_corridor_pilot beside this file
 
 
@@ -46,13 +48,11 @@ def _runner(task: str):
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--task", default="cartpole", help="cartpole (default) or a task of neural_corridor_pilot.py")
-    p.add_argument("--frames", type=int, default=20_480, help="frames per method (default 20480)")
-    p.add_argument("--threads", type=int, default=1, help="torch.set_num_threads (default 1)")
+    p.add_argument("--frames", type=positive_int, default=20_480, help="frames per method (default 20480)")
+    p.add_argument("--threads", type=positive_int, default=1, help="torch.set_num_threads (default 1)")
     p.add_argument("--methods", default=None, help="comma list (default: every method of the task)")
     p.add_argument("--out", default="outputs/neural_throughput.json", help="JSON file to write")
     a = p.parse_args(argv)
-    if a.frames <= 0 or a.threads <= 0:
-        p.error(f"--frames and --threads must be positive, got {a.frames} and {a.threads}")
     try:
         methods, warm_up, train_s = _runner(a.task)
     except ValueError as e:

@@ -215,13 +215,12 @@ BAD_FRAMES = [
 ]
 
 
-def _refused_unchanged(fn, loss, kwargs, message, **extra):
-    env, actor = loss.env, loss.actor
-    before = [p.detach().clone() for p in loss.module.parameters()]
-    opt = torch.optim.Adam(loss.module.parameters(), lr=3e-3)
+def _refused_unchanged(fn, setup, kwargs, message):
+    before = [p.detach().clone() for p in setup.module.parameters()]
+    opt = torch.optim.Adam(setup.module.parameters(), lr=3e-3)
     with pytest.raises((ValueError, TypeError), match=message):
-        fn(env, actor, loss.module, opt, **{"total_frames": 256, "frames_per_batch": 64, **kwargs}, **extra)
-    assert all(torch.equal(a, b) for a, b in zip(before, loss.module.parameters()))
+        fn(setup.env, setup.actor, setup.module, opt, **{"total_frames": 256, "frames_per_batch": 64, **kwargs})
+    assert all(torch.equal(a, b) for a, b in zip(before, setup.module.parameters()))
 
 
 class _Setup:

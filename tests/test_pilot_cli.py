@@ -15,18 +15,19 @@ GOOD = ["--task", "corridor-room3-es", "--seeds", "0", "--frames", "1000"]
     (["--methods", "dqn,a2c"], "unknown method 'a2c'"),
     (["--methods", ","], "--methods names no method"),
     (["--seeds", "1,x"], "--seeds must be a comma list of integers, got '1,x'"),
-    (["--frames", "0"], "--frames must be > 0"),
-    (["--eval-every", "-5"], "--eval-every >= 0, got 1000 and -5"),
+    (["--frames", "0"], "argument --frames: need a number >= 1, got '0'"),
+    (["--eval-every", "-5"], "--eval-every must be >= 0, got -5"),
     (["--lr", "-0.001"], "--lr must be a finite number > 0, got -0.001"),
     (["--lr", "nan"], "--lr must be a finite number > 0, got nan"),
     (["--reward-scale", "0"], "--reward-scale must be a finite number > 0, got 0.0"),
     (["--noise", "-1"], "--noise must be a finite number >= 0, got -1.0"),
     (["--entropy", "inf"], "--entropy must be a finite number >= 0, got inf"),
     (["--kappa-max", "1.5"], "--kappa-max must be in [0, 1], got 1.5"),
-    (["--methods", "dqn", "--tau", "2"], "--tau must be in (0, 1], got 2.0"),
-    (["--methods", "ppo", "--tau", "0.05"], "--tau applies to dqn only"),
-    (["--methods", "dqn", "--n-step", "9"], "--n-step must be in 1..8 and applies to dqn only, got 9"),
-    (["--methods", "qirl", "--n-step", "4"], "--n-step must be in 1..8 and applies to dqn only, got 4"),
+    (["--methods", "dqn", "--tau", "2"], "must be in (0, 1], got tau 2.0 for method 'dqn'"),
+    (["--methods", "dqn", "--tau", "0"], "must be in (0, 1], got tau 0.0 for method 'dqn'"),
+    (["--methods", "ppo", "--tau", "0.05"], "tau applies to dqn only and must be in (0, 1], got tau 0.05 for method 'ppo'"),
+    (["--methods", "dqn", "--n-step", "9"], "n_step applies to dqn only and must be in 1..8"),
+    (["--methods", "dqn,qirl", "--n-step", "4"], "got n_step 4 for method 'qirl'"),  # refused before dqn's runs
 ])
 def test_bad_arguments_are_refused_before_any_run(argv, message, capsys, tmp_path, monkeypatch):
     def no_run(*args, **kwargs):

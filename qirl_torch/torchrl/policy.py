@@ -273,7 +273,7 @@ def make_collector(env, policy: TabularPolicy, *, frames_per_batch: int, total_f
     from ..validation import check_count
 
     check_count(frames_per_batch, "frames_per_batch")
-    if total_frames != -1 or isinstance(total_frames, bool):
+    if total_frames != -1:  # True == 1 != -1: a bool reaches check_count, which refuses it
         check_count(total_frames, "total_frames (or -1 to collect without end)")
 
     kwargs.setdefault("auto_register_policy_transforms", False)
