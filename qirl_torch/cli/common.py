@@ -315,9 +315,18 @@ def make_nav_env(task: NavTask, batch: int, seed: int):
 
 
 def positive_int(text: str) -> int:
+    """An argparse ``type`` for counts: a whole number >= 1, written ``300000`` or ``3e5``.
+
+    ``1.5e0`` or ``1e400`` (not whole, or too large for a float) is refused by name, not truncated."""
     try:
-        v = int(float(text)) if "e" in text.lower() else int(text)
-    except ValueError:
+        if "e" in text.lower():
+            f = float(text)
+            if not f.is_integer():
+                raise ValueError
+            v = int(f)
+        else:
+            v = int(text)
+    except (ValueError, OverflowError):
         raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
     if v < 1:
         raise argparse.ArgumentTypeError(f"need a number >= 1, got {text!r}")
