@@ -20,7 +20,7 @@ from .tabular import (
 
 # Robot navigation (Sec. V): grid world, corridor robot, sensors, rendering.
 from . import gym_registration as _gym_registration  # registers the qirl/... gymnasium ids (entry-point strings)
-from .corridor import Corridor, CorridorParams, CorridorState, FloorPlan, diff_drive_step, office_floor_plan
+from .corridor import Corridor, CorridorParams, CorridorState, FloorPlan, diff_drive_step, exploring_starts, office_floor_plan
 from .grid_world import GridParams, GridState, GridWorld
 from .maps import builtin_map, generate_map, load_map, save_map_png
 from .render import render, save_trajectories_png
@@ -88,6 +88,7 @@ __all__ = [
     "RangeSensorModel",
     "builtin_map",
     "diff_drive_step",
+    "exploring_starts",
     "fuse_pair",
     "generate_map",
     "load_map",

@@ -106,6 +106,25 @@ def office_floor_plan(
     )
 
 
+def exploring_starts(plan: FloorPlan, x_range: tuple[float, float] = (1.0, 14.0),
+                     y_jitter: float = 0.3) -> tuple[FloorPlan, tuple[float, float, float]]:
+    """Exploring starts along the corridor, as the studies train (docs/results-navigation-corridor.md,
+    docs/neural.md): x uniform in ``x_range`` (metres), y the plan's start y +- ``y_jitter``, any heading.
+
+    Returns ``(train_plan, start_jitter)``: the plan with its start at the middle of ``x_range``, heading 0,
+    and the uniform +- jitter for ``CorridorParams(start_jitter=...)`` (or ``CorridorEnv(..., start_jitter=)``).
+    The default (x in 1-14 m) reaches past the door of the pointed room north 3 (x 12-16 m). Evaluate from
+    the original ``plan``'s start."""
+    x0, x1 = map(float, x_range)
+    if not (math.isfinite(x0) and math.isfinite(x1) and x0 <= x1) or not (math.isfinite(y_jitter) and y_jitter >= 0):
+        raise ValueError(f"need a finite x_range (lo <= hi) and y_jitter >= 0, got x_range {x_range}, y_jitter {y_jitter}")
+    box_x0, _, box_x1, _ = plan.bounds
+    if x0 < box_x0 or x1 > box_x1:
+        raise ValueError(f"x_range {x_range} leaves the plan's bounds x in [{box_x0}, {box_x1}]")
+    train_plan = dataclasses.replace(plan, start=((x0 + x1) / 2, plan.start[1], 0.0))
+    return train_plan, ((x1 - x0) / 2, float(y_jitter), math.pi)
+
+
 # ----------------------------------------------------------------------------- kinematics
 def diff_drive_step(pose: torch.Tensor, v: torch.Tensor, omega: torch.Tensor, dt) -> torch.Tensor:
     """Exact differential-drive motion for constant ``(v, omega)`` over ``dt`` seconds.

@@ -50,7 +50,7 @@ import torch  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
 from matplotlib.patches import Patch  # noqa: E402
 
-from qirl_envs import Corridor, CorridorEnv, CorridorParams, RangeDiscretizer, office_floor_plan  # noqa: E402
+from qirl_envs import Corridor, CorridorEnv, CorridorParams, RangeDiscretizer, exploring_starts, office_floor_plan  # noqa: E402
 from qirl_envs.render import render_corridor  # noqa: E402
 from qirl_envs.sensors import INFRARED, ULTRASONIC  # noqa: E402
 from qirl_torch import Hyperparameters, QLearning  # noqa: E402
@@ -243,8 +243,8 @@ def main(argv=None) -> list[str]:
         if args.shaping:
             tag += f"_shape{args.shaping:g}" + (f"g{args.shaping_gamma:g}" if args.shaping_gamma != 1 else "")
         if args.train_starts == "corridor":  # exploring starts: uniform x in [1, 14] m, y 1 +- 0.3 m, any heading
-            train_plan = dataclasses.replace(plan, start=(7.5, plan.start[1], 0.0))
-            train_params = dataclasses.replace(train_params, start_jitter=(6.5, 0.3, math.pi))
+            train_plan, start_jitter = exploring_starts(plan)
+            train_params = dataclasses.replace(train_params, start_jitter=start_jitter)
             tag += "_corridorstarts"
         out = {"command": "python examples/corridor.py " + " ".join(os.sys.argv[1:] if argv is None else argv), "room": args.room, "noise": noise,
                "learners": L, "robots_per_learner": R, "frames": frames, "states": S, "machine": platform.processor() or platform.machine(),

@@ -13,7 +13,6 @@ neural_corridor_pilot.py builds the same envs, networks and generator in the sam
 """
 
 import argparse
-import dataclasses
 import json
 import math
 import os
@@ -27,7 +26,7 @@ warnings.filterwarnings("ignore", message=".*wasn't part of the annotations")  #
 
 from torchrl.envs import RewardScaling, TransformedEnv  # noqa: E402
 
-from qirl_envs import CorridorEnv, office_floor_plan, save_trajectories_png  # noqa: E402
+from qirl_envs import CorridorEnv, exploring_starts, office_floor_plan, save_trajectories_png  # noqa: E402
 from qirl_torch.cli.common import positive_int  # noqa: E402
 from qirl_torch.neural import (  # noqa: E402
     AmplificationLoss,
@@ -64,8 +63,8 @@ def main(argv=None) -> list[str]:
     #    (+100 room, -100 collision, -1 a step) are scaled by 0.01 for the networks. The evaluation robots start
     #    at the paper's start and see the unscaled rewards.
     plan = office_floor_plan(target_room=("north", 3))
-    train_plan = dataclasses.replace(plan, start=(7.5, plan.start[1], 0.0))
-    env = CorridorEnv(16, plan=train_plan, max_steps=400, start_jitter=(6.5, 0.3, math.pi), seed=args.seed)
+    train_plan, start_jitter = exploring_starts(plan)   # x in 1-14 m, y 1 +- 0.3 m, any heading
+    env = CorridorEnv(16, plan=train_plan, max_steps=400, start_jitter=start_jitter, seed=args.seed)
     env = TransformedEnv(env, RewardScaling(loc=0.0, scale=0.01))
 
     def make_eval_env():

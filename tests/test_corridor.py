@@ -201,3 +201,33 @@ def test_render_and_trajectory(tmp_path):
     assert (img == np.array([40, 90, 220], dtype=np.uint8)).all(-1).sum() > 50  # robot discs drawn
     save_trajectories_png(tmp_path / "c.png", c, [s.pose[:, :2]])
     assert (tmp_path / "c.png").stat().st_size > 1000
+
+
+def test_exploring_starts_spread_the_starts_along_the_corridor():
+    from qirl_envs.corridor import exploring_starts
+
+    plan = office_floor_plan(target_room=("north", 3))
+    train_plan, jitter = exploring_starts(plan)
+    # the recipe the studies were run with (examples/corridor.py --train-starts corridor, the neural room study)
+    assert train_plan.start == (7.5, plan.start[1], 0.0) and jitter == (6.5, 0.3, math.pi)
+    assert train_plan.target == plan.target and torch.equal(train_plan.segments, plan.segments)
+    c = Corridor(train_plan, CorridorParams(start_jitter=jitter))
+    pose = c.reset(4096, torch.Generator().manual_seed(0))[0].pose
+    x, y, theta = pose[:, 0], pose[:, 1], pose[:, 2]
+    assert 1.0 <= x.min() < 1.5 and 13.5 < x.max() <= 14.0       # uniform over x in [1, 14] m
+    assert (y - plan.start[1]).abs().max() <= 0.3 + 1e-6
+    assert theta.min() < -3.0 and theta.max() > 3.0              # any heading
+    assert not c.collides(pose).any()
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    (dict(x_range=(14.0, 1.0)), r"x_range \(14.0, 1.0\)"),
+    (dict(x_range=(1.0, 30.0)), r"x_range \(1.0, 30.0\) leaves the plan's bounds"),
+    (dict(x_range=(float("nan"), 2.0)), "x_range"),
+    (dict(y_jitter=-0.1), "y_jitter -0.1"),
+])
+def test_exploring_starts_refuse_bad_ranges(kwargs, message):
+    from qirl_envs.corridor import exploring_starts
+
+    with pytest.raises(ValueError, match=message):
+        exploring_starts(office_floor_plan(), **kwargs)
