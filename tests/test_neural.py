@@ -145,6 +145,21 @@ def test_bad_inputs_raise_clear_errors():
         AmplitudeNetwork(3, 4, hidden=(7,), head="complex")
 
 
+@pytest.mark.parametrize("hidden, error, message", [
+    (64, TypeError, "hidden must be a sequence of layer widths such as \\(64, 64\\), got 64"),   # used to be "'int' object is not iterable"
+    ("64", TypeError, "got '64'"),
+    ((0,), ValueError, r"hidden widths must be positive ints, got \(0,\)"),
+    ((8, -3), ValueError, r"got \(8, -3\)"),
+    ((64.5,), ValueError, r"got \(64.5,\)"),   # used to be truncated to 64
+    ((True,), ValueError, r"got \(True,\)"),
+])
+@pytest.mark.parametrize("make", [lambda h: AmplitudeNetwork(3, 4, hidden=h), lambda h: ValueNetwork(3, hidden=h)],
+                         ids=["amplitude", "value"])
+def test_bad_hidden_widths_are_refused_by_value(make, hidden, error, message):
+    with pytest.raises(error, match=message):   # ValueNetwork accepted (0,) and (-3,) without a word
+        make(hidden)
+
+
 def test_checkpoint_of_a_different_architecture_is_rejected_unchanged(tmp_path):
     torch.manual_seed(0)
     a = AmplitudeNetwork(3, 4, hidden=(8, 8))
@@ -245,6 +260,18 @@ def test_train_on_policy_refuses_bad_counts_before_collecting(kwargs, message):
     from qirl_torch.neural import train_on_policy
 
     _refused_unchanged(train_on_policy, _Setup(on_policy=True), kwargs, message)
+
+
+@pytest.mark.parametrize("max_steps, error, message", [
+    (0, ValueError, r"max_steps must lie in \[1, 2\*\*62\], got 0"),    # used to return all False without a step
+    (-1, ValueError, "got -1"),
+    (2.5, TypeError, "max_steps must be an int, got float 2.5"),
+])
+def test_evaluate_policy_refuses_bad_max_steps(max_steps, error, message):
+    env, actor, _ = make(0)
+    with pytest.raises(error, match=message):
+        evaluate_policy(env, actor, max_steps=max_steps)
+    assert evaluate_policy(env, actor, max_steps=1)["steps"].max() <= 1   # a good one still runs
 
 
 # ---------------------------------------------------------------------------------------- loss

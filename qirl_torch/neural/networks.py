@@ -34,6 +34,7 @@ architecture raises ``ValueError`` naming both architectures before anything is 
 
 from __future__ import annotations
 
+import numbers
 from collections.abc import Sequence
 
 import torch
@@ -116,6 +117,17 @@ def _spec_norm(spec) -> tuple[torch.Tensor, torch.Tensor]:
     return loc, scale
 
 
+
+def _check_hidden(hidden) -> tuple[int, ...]:
+    """``hidden`` as a tuple of positive int layer widths (``()``: no hidden layer). Refuses a bare int
+    (write ``(64,)``), a float or bool width and widths < 1, naming the value."""
+    if isinstance(hidden, (str, bytes)) or not isinstance(hidden, Sequence):
+        raise TypeError(f"hidden must be a sequence of layer widths such as (64, 64), got {hidden!r}")
+    if any(isinstance(h, bool) or not isinstance(h, numbers.Integral) or h < 1 for h in hidden):
+        raise ValueError(f"hidden widths must be positive ints, got {tuple(hidden)!r}")
+    return tuple(int(h) for h in hidden)
+
+
 class _ArchitectureMixin:
     """A fixed-length int64 ``architecture`` buffer and a ``load_state_dict`` that checks it first."""
 
@@ -170,9 +182,7 @@ class AmplitudeNetwork(_ArchitectureMixin, nn.Module):
         for name, v in (("obs_dim", obs_dim), ("num_actions", num_actions)):
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise ValueError(f"{name} must be a positive int, got {v!r}")
-        hidden = tuple(int(h) for h in hidden)
-        if any(h < 1 for h in hidden):
-            raise ValueError(f"hidden widths must be positive, got {hidden}")
+        hidden = _check_hidden(hidden)
         if activation not in ACTIVATIONS:
             raise ValueError(f"activation must be one of {_ACT_NAMES}, got {activation!r}")
         if head not in _HEADS:
@@ -270,7 +280,7 @@ class ValueNetwork(_ArchitectureMixin, nn.Module):
             raise ValueError(f"activation must be one of {_ACT_NAMES}, got {activation!r}")
         if init not in _INITS:
             raise ValueError(f"init must be one of {_INITS}, got {init!r}")
-        hidden = tuple(int(h) for h in hidden)
+        hidden = _check_hidden(hidden)
         self.obs_dim, self.hidden, self.check_inputs = obs_dim, hidden, bool(check_inputs)
         _norm_buffers(self, obs_dim, obs_loc, obs_scale)
         layers: list[nn.Module] = []

@@ -155,6 +155,8 @@ def evaluate_policy(env, policy, *, max_steps: int | None = None, mode=Interacti
     Returns ``{"success": bool [B], "collision": bool [B], "steps": int64 [B]}`` (steps of the
     first episode).
     """
+    if max_steps is not None:
+        check_count(max_steps, "max_steps")   # 0 or < 0 would return an all-False result without a step
     B = env.batch_size.numel()
     td = env.reset()
     if record is not None:
