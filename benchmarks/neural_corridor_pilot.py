@@ -1,5 +1,7 @@
-"""Pilot: the CartPole-selected setting of each on-policy method, transferred unchanged to the robots:
-``--task corridor`` the reduced corridor task (room north 0, 16 robots; benchmarks/neural_comparison.py's
+"""The robot runs of docs/neural.md: one method, setting and seed per run, on a robot task, with its
+learning curve. It began as the pilot that transferred the CartPole-selected settings to the robots
+(the SETTINGS below); the studies set ``--lr``, ``--entropy``, ``--kappa-max``, ``--tau`` and ``--n-step``.
+Tasks: ``--task corridor`` the reduced corridor task (room north 0, 16 robots; benchmarks/neural_comparison.py's
 make_env), 2e5 frames by default; ``corridor-room3`` the paper's room (north 3, time limit 400); ``corridor-room3-es`` the same with
 exploring starts in training (x uniform in 1-14 m, any heading, as examples/corridor.py
 ``--train-starts corridor``) and the evaluation from the paper's start;
@@ -60,7 +62,7 @@ def make_task(task: str, batch: int, seed: int, noise: float = 1.0):
     """The env of a ``--task`` name (see the module docstring); ``noise`` scales the corridor's
     sensor noise (``RangeSensorModel.scaled``; the grid world has none)."""
     import neural_comparison as nc
-    from qirl_envs import INFRARED, ULTRASONIC, CorridorEnv, GridNavEnv, office_floor_plan
+    from qirl_envs import INFRARED, ULTRASONIC, CorridorEnv, GridNavEnv, exploring_starts, office_floor_plan
 
     if task == "corridor":
         return nc.make_env("corridor", batch, seed, noise)
@@ -68,12 +70,8 @@ def make_task(task: str, batch: int, seed: int, noise: float = 1.0):
     if task in ("corridor-room3", "corridor-room3-es"):
         return CorridorEnv(batch, plan=office_floor_plan(target_room=("north", 3)), max_steps=400, seed=seed, **sensors)
     if task == "corridor-room3-es-train":  # exploring starts (examples/corridor.py --train-starts corridor)
-        import dataclasses
-        import math
-
-        plan = office_floor_plan(target_room=("north", 3))
-        plan = dataclasses.replace(plan, start=(7.5, plan.start[1], 0.0))
-        return CorridorEnv(batch, plan=plan, max_steps=400, start_jitter=(6.5, 0.3, math.pi), seed=seed, **sensors)
+        plan, start_jitter = exploring_starts(office_floor_plan(target_room=("north", 3)))
+        return CorridorEnv(batch, plan=plan, max_steps=400, start_jitter=start_jitter, seed=seed, **sensors)
     if noise != 1.0:
         raise ValueError(f"the grid world has no sensor noise; --noise {noise} applies to the corridor tasks only")
     m, _, variant = task.removeprefix("grid-").partition("-")
@@ -287,8 +285,8 @@ def check_args(p: argparse.ArgumentParser, a: argparse.Namespace) -> tuple[list[
     for name, v in {"--noise": a.noise, "--entropy": a.entropy}.items():
         if v is not None and not (math.isfinite(v) and v >= 0):
             p.error(f"{name} must be a finite number >= 0, got {v}")
-    if a.kappa_max is not None and not 0 <= a.kappa_max <= 1:
-        p.error(f"--kappa-max must be in [0, 1], got {a.kappa_max}")
+    if a.kappa_max is not None and not 0 <= a.kappa_max < 1:   # AmplificationLoss's range
+        p.error(f"--kappa-max must be in [0, 1), got {a.kappa_max}")
     for m in methods:
         try:
             check_dqn_knobs(m, a.tau, a.n_step)

@@ -22,7 +22,8 @@ GOOD = ["--task", "corridor-room3-es", "--seeds", "0", "--frames", "1000"]
     (["--reward-scale", "0"], "--reward-scale must be a finite number > 0, got 0.0"),
     (["--noise", "-1"], "--noise must be a finite number >= 0, got -1.0"),
     (["--entropy", "inf"], "--entropy must be a finite number >= 0, got inf"),
-    (["--kappa-max", "1.5"], "--kappa-max must be in [0, 1], got 1.5"),
+    (["--kappa-max", "1.5"], "--kappa-max must be in [0, 1), got 1.5"),
+    (["--kappa-max", "1"], "--kappa-max must be in [0, 1), got 1.0"),   # AmplificationLoss refuses 1 (it raised mid-run)
     (["--methods", "dqn", "--tau", "2"], "must be in (0, 1], got tau 2.0 for method 'dqn'"),
     (["--methods", "dqn", "--tau", "0"], "must be in (0, 1], got tau 0.0 for method 'dqn'"),
     (["--methods", "ppo", "--tau", "0.05"], "tau applies to dqn only and must be in (0, 1], got tau 0.05 for method 'ppo'"),
