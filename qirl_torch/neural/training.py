@@ -92,7 +92,9 @@ def train_on_policy(env, actor, loss_module, optimizer, *, total_frames: int, fr
     advantages and value targets, then ``epochs`` passes over ``minibatches`` random minibatches
     of the flattened batch each take one optimiser step on the sum of the ``loss_*`` entries. The
     same loop therefore trains one amplitude network by amplitude amplification or by PPO's
-    clipped objective (the ablation of docs/neural.md).
+    clipped objective (the ablation of docs/neural.md). It runs ``max(total_frames // frames_per_batch, 1)``
+    batches: a remainder below one batch is not collected, and a total below one batch still trains one
+    (the returned ``frames`` say how many).
 
     Args:
         env, actor: a batched TorchRL env and its policy (the collector's).
