@@ -26,7 +26,7 @@ TARGETS = {
     "fig9": ("corridor", ["--room", "3", "--noise", "1", "--checkpoints", "8"], ["--quick"],
              "docs/results-navigation-corridor.md", "office corridor robot, room north 3, four methods"),
     "neural": ("neural_corridor", [], ["--quick"], "docs/neural.md",
-               "neural amplitude policy on the corridor (room north 0)"),
+               "neural QiRL (AmplificationLoss) on the corridor's pointed room (north 3), the room study's choice"),
     "neural-cartpole": ("neural_cartpole", [], ["--quick"], "docs/neural.md",
                         "CartPole-v1: neural QiRL (AmplificationLoss) vs amplitude-PPO, PPO and DQN; search, 10 seeds, lr x0.3/x3"),
     "standard-tasks": ("standard_tasks", ["--seeds", "30", "--segment", "5000"], ["--quick"],
@@ -38,7 +38,7 @@ FULL_TIMES = {"fig3": "807 s", "fig4": "807 s", "robustness": "1844 s for those 
               "fig6": "10 min (four methods; judged-boltzmann, added since, comes on top)",
               "fig7": "4.6 min (four methods; judged-boltzmann, added since, comes on top)",
               "fig9": "3 min (four methods; judged-boltzmann, added since, comes on top)",
-              "neural": "not timed in the docs; --quick (a third of the frames) takes 10 s of CPU",
+              "neural": "about 6-7 min of one core (10^6 frames at the 2666 frames/s of docs/benchmarks.md); --quick about 20 s of CPU",
               "neural-cartpole": "152 runs, about 2.5 h of one core (two shards in parallel: docs/neural.md); --quick about 70 s of CPU",
               "standard-tasks": "1892 s (13 methods; judged-boltzmann, added since, comes on top)"}
 
