@@ -38,7 +38,7 @@ FULL_TIMES = {"fig3": "807 s", "fig4": "807 s", "robustness": "1844 s for those 
               "fig6": "10 min (four methods; judged-boltzmann, added since, comes on top)",
               "fig7": "4.6 min (four methods; judged-boltzmann, added since, comes on top)",
               "fig9": "3 min (four methods; judged-boltzmann, added since, comes on top)",
-              "neural": "about 6-7 min of one core (10^6 frames at the 2666 frames/s of docs/benchmarks.md); --quick about 20 s of CPU",
+              "neural": "256 s on one core (2-core EPYC, 2026-12-24); --quick about 20 s of CPU",
               "neural-cartpole": "152 runs, about 2.5 h of one core (two shards in parallel: docs/neural.md); --quick about 70 s of CPU",
               "standard-tasks": "1892 s (13 methods; judged-boltzmann, added since, comes on top)"}
 
