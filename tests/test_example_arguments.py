@@ -48,7 +48,8 @@ def test_positive_int_reads_whole_numbers_and_exponents(text, value):
 ])
 def test_positive_int_refuses_by_value(text, message):
     import argparse
+    import re
 
     from qirl_torch.cli.common import positive_int
-    with pytest.raises(argparse.ArgumentTypeError, match=message.replace(".", r"\.").replace("-", r"\-")):
+    with pytest.raises(argparse.ArgumentTypeError, match=re.escape(message)):
         positive_int(text)

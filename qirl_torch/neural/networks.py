@@ -117,7 +117,6 @@ def _spec_norm(spec) -> tuple[torch.Tensor, torch.Tensor]:
     return loc, scale
 
 
-
 def _check_hidden(hidden) -> tuple[int, ...]:
     """``hidden`` as a tuple of positive int layer widths (``()``: no hidden layer). Refuses a bare int
     (write ``(64,)``), a float or bool width and widths < 1, naming the value."""
