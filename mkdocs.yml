@@ -107,6 +107,7 @@ nav:
       - TorchRL: torchrl.md
       - Environments: envs.md
       - Neural QiRL: neural.md
+      - "Neural QiRL: the record of runs": neural_record.md
       - Benchmarks: benchmarks.md
       - Validation: validation.md
       - Native kernel cache: native-cache.md

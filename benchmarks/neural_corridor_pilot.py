@@ -1,6 +1,7 @@
-"""The robot runs of docs/neural.md: one method, setting and seed per run, on a robot task, with its
-learning curve. It began as the pilot that transferred the CartPole-selected settings to the robots
-(the SETTINGS below); the studies set ``--lr``, ``--entropy``, ``--kappa-max``, ``--tau`` and ``--n-step``.
+"""The robot runs of docs/neural_record.md (summed up in docs/neural.md): one method, setting and seed
+per run, on a robot task, with its learning curve. It began as the pilot that transferred the CartPole-selected
+settings to the robots (the SETTINGS below); the studies set ``--lr``, ``--entropy``, ``--kappa-max``, ``--tau``
+and ``--n-step``.
 Tasks: ``--task corridor`` the reduced corridor task (room north 0, 16 robots; benchmarks/neural_comparison.py's
 make_env), 2e5 frames by default; ``corridor-room3`` the paper's room (north 3, time limit 400); ``corridor-room3-es`` the same with
 exploring starts in training (x uniform in 1-14 m, any heading, as examples/corridor.py
