@@ -1,30 +1,31 @@
 """The CartPole probe tables of docs/neural_record.md ("The tied settings on seeds 1000-1009, and amplitude-PPO's rate
-between 4e-4 and 8e-4"), from the committed rows of examples/neural_cartpole.py under docs/results/.
+between 4e-4 and 7e-4"), from the committed rows of examples/neural_cartpole.py under docs/results/.
 
 Per (method, rate, entropy) on the chosen seeds: the mean and IQM of the final 100-episode greedy return with 95 %
 bootstrap CIs over seeds, seeds >= 475, the mean of each run's last 10 curve points (the last 10^5 frames) with its CI,
 the seeds whose 20-episode curve ever reached 475, the median frames of the first curve point >= 475 and the training
 seconds per run. Usage: ``python benchmarks/neural_cartpole_probes.py`` (reads only; prints markdown rows).
 """
-import json
 import os
+import sys
 
 import numpy as np
 
 from qirl_torch.evaluation import iqm_ci, mean_ci
 
-RESULTS = os.path.join(os.path.dirname(__file__), "..", "docs", "results")
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, os.path.join(ROOT, "examples"))
+from neural_cartpole import FINAL_SEEDS, ROBUST_SEEDS, SOLVED, _fmt, load as load_runs  # noqa: E402
+
+RESULTS = os.path.join(ROOT, "docs", "results")
 FILES = ("neural_study_cartpole_3e5.jsonl", "neural_study_cartpole_3e5_robust.jsonl",
          "neural_study_cartpole_3e5_search.jsonl", "neural_study_cartpole_3e5_tied.jsonl",
          "neural_study_cartpole_3e5_amp_lr_sweep.jsonl")
 
 
 def load() -> list[dict]:
-    rows = []
-    for name in FILES:
-        with open(os.path.join(RESULTS, name)) as f:
-            rows += [json.loads(line) for line in f if line.strip()]
-    return rows
+    """The rows of every file of FILES (the example's reader: a line that is not JSON is refused by number)."""
+    return [r for name in FILES for r in load_runs(os.path.join(RESULTS, name))]
 
 
 def select(rows, method: str, lr: float, ent: float, seeds) -> list[dict]:
@@ -40,13 +41,12 @@ def select(rows, method: str, lr: float, ent: float, seeds) -> list[dict]:
 def row(label: str, runs: list[dict]) -> str:
     final = [r["final_return"] for r in runs]
     last10 = [float(np.mean([c["eval_return"] for c in r["curve"][-10:]])) for r in runs]
-    ever = sum(max(c["eval_return"] for c in r["curve"]) >= 475 for r in runs)
+    ever = sum(max(c["eval_return"] for c in r["curve"]) >= SOLVED for r in runs)
     solved = [r["solved_at_frames"] for r in runs if r["solved_at_frames"] is not None]
     m, i, last = mean_ci(final), iqm_ci(final), mean_ci(last10)
     train = [r["train_s"] for r in runs]
-    return (f"| {label} | {runs[0]['seed']}-{runs[-1]['seed']} | {m[0]:.1f} [{m[1]:.1f}, {m[2]:.1f}] | "
-            f"{i[0]:.1f} [{i[1]:.1f}, {i[2]:.1f}] | {sum(x >= 475 for x in final)}/{len(runs)} | "
-            f"{last[0]:.1f} [{last[1]:.1f}, {last[2]:.1f}] | {ever}/{len(runs)} | "
+    return (f"| {label} | {runs[0]['seed']}-{runs[-1]['seed']} | {_fmt(m)} | {_fmt(i)} | "
+            f"{sum(x >= SOLVED for x in final)}/{len(runs)} | {_fmt(last)} | {ever}/{len(runs)} | "
             f"{int(np.median(solved)) if solved else 'never'} (n={len(solved)}) | {min(train):.0f}-{max(train):.0f} |"
             f"  per seed: {', '.join(f'{x:.1f}' for x in final)}")
 
@@ -59,13 +59,13 @@ def main() -> None:
     for method, lr, ent in [("amp-ppo", 2e-3, 0.0), ("amp-ppo", 5e-4, 0.0), ("amp-ppo", 2e-3, 0.01),
                             ("amp-ppo", 5e-4, 0.01), ("ppo", 2e-3, 0.01), ("ppo", 5e-4, 0.01), ("ppo", 2e-3, 0.0),
                             ("ppo", 5e-4, 0.0)]:
-        runs = select(rows, method, lr, ent, range(1000, 1010))
+        runs = select(rows, method, lr, ent, FINAL_SEEDS)
         if runs:
             print(row(f"{method}, {lr:g}, {ent:g}", runs))
     print("amplitude-PPO by rate, seeds 1000-1004:")
     for ent, rates in [(0.01, (1.5e-4, 4e-4, 5e-4, 5.5e-4, 6e-4, 7e-4, 1.5e-3, 2e-3)), (0.0, (5e-4, 6e-4, 2e-3, 6e-3))]:
         for lr in rates:
-            runs = select(rows, "amp-ppo", lr, ent, range(1000, 1005))
+            runs = select(rows, "amp-ppo", lr, ent, ROBUST_SEEDS)
             if runs:
                 print(row(f"amp-ppo, {lr:g}, {ent:g}", runs))
 
